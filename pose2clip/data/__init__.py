@@ -1,0 +1,1 @@
+"""Motion data: sources, canonical poses, the pose store, encodings and sampling."""

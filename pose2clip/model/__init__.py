@@ -1,0 +1,1 @@
+"""The Pose2CLIP model, its training and its checkpoints."""

@@ -1,0 +1,1 @@
+"""Rendering poses and encoding the renders with CLIP."""
