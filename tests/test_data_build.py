@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pose2clip import cli
-from pose2clip.data import build
+from pose2clip.data import build, sources
 from pose2clip.data.build import build_pose_store, scan_manifest
 from pose2clip.data.generator import random_motion, write_amass_npz, write_amass_shape, write_motionx_npy
 from pose2clip.data.posefile import save_pose_file
@@ -221,3 +221,13 @@ def test_the_shipped_sample_builds(tmp_path):
     assert report["split"]["train"]["sequences"] > 0 and report["split"]["val"]["sequences"] > 0
     with PoseStore(tmp_path / "sample.h5") as store:
         assert len(store) == cmu["frames"] and all("@" in n for n in store.sequence_names)
+
+
+def test_a_dying_worker_stops_the_build_instead_of_hanging(fixture_root, tmp_path, monkeypatch):
+    (tmp_path / "dying_loader.py").write_text("import os\n\ndef load(path, **options):\n    os._exit(3)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(sources.LOADERS, "canonical", "dying_loader:load")
+    out = tmp_path / "poses.h5"
+    with pytest.raises(RuntimeError, match="worker process died"):
+        build_pose_store(fixture_root / "m.toml", None, out, workers=2)
+    assert not out.exists()

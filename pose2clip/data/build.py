@@ -28,6 +28,8 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -100,11 +102,8 @@ def _error_entry(task: FileTask, exc: Exception) -> dict:
 def _scan_file(task: FileTask) -> dict:
     """Frames of one file (raw, and after the rate), or its error."""
     try:
-        counter = FRAME_COUNTERS.get(task.kind)
-        if counter is not None:
-            result = counter(task.path, **task.options)
-        else:
-            result = get_loader(task.kind)(task.path, **task.options)
+        reader = FRAME_COUNTERS.get(task.kind) or get_loader(task.kind)
+        result = reader(task.path, **task.options)
     except Exception as exc:  # every failure of one file is reported, the scan goes on
         return _error_entry(task, exc)
     seqs = [] if result is None else [result] if isinstance(result, PoseSequence) else list(result)
@@ -186,10 +185,17 @@ def _run(func: Callable, jobs: list, workers: int | None, progress: bool, what: 
                 yield func(job)
                 bar.update()
         else:
-            with multiprocessing.get_context("fork").Pool(workers) as pool:
-                for result in pool.imap(func, jobs):
-                    yield result
-                    bar.update()
+            context = multiprocessing.get_context("fork")
+            with ProcessPoolExecutor(workers, mp_context=context) as pool:
+                try:
+                    for result in pool.map(func, jobs):
+                        yield result
+                        bar.update()
+                except BrokenProcessPool as exc:
+                    raise RuntimeError(
+                        f"a worker process died while loading files (killed, or out of memory?); "
+                        f"{bar.n} of {len(jobs)} files were done"
+                    ) from exc
     finally:
         bar.close()
 
