@@ -1,0 +1,282 @@
+"""N copies of one MuJoCo model stepped together with ``mujoco.rollout``, as a gymnasium VectorEnv.
+
+One compiled model, one physics state row per environment; each ``step`` hands every row to
+``mujoco.rollout`` (a C++ thread pool) for ``frame_skip`` physics steps. The per-body state is
+read from a block of frame sensors appended to the model, so no Python loop over
+environments runs per step.
+
+Timing of the body state: MuJoCo evaluates sensors at the start of each physics step, so the
+body state after an environment step is the one of its last physics substep (``timestep``
+before the returned ``qpos``/``qvel``); this is the same moment ``data.xpos`` describes after
+``mj_step`` in gymnasium's MuJoCo environments. At reset it is exact.
+
+Autoreset is ``SAME_STEP``: when an episode ends, ``step`` returns the reward and flags of its
+last step, the first observation of the next episode, and the last observation in
+``info["final_obs"]`` (rows flagged in ``info["_final_obs"]``).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Callable
+
+import gymnasium
+import mujoco
+import mujoco.rollout
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from grove_rl.envs.body_state import BodyState
+from grove_rl.envs.embodiment import SENSOR_WIDTH, BodyArrays, Embodiment
+
+#: A reward computed batched from the state: ``(state, action (N, nu)) -> reward (N,)``.
+RewardFn = Callable[[BodyState, torch.Tensor], torch.Tensor]
+
+_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+class BatchedMujocoEnv(VectorEnv):
+    """``num_envs`` environments of one embodiment, stepped together.
+
+    Args:
+        embodiment: the robot and its rules.
+        num_envs: number of environments.
+        reward_fn: the reward returned by ``step`` (batched, on torch tensors).
+        expert_fn: the task's expert reward, reported in ``info["expert_reward"]`` every step
+            whatever ``reward_fn`` is (``None``: same as ``reward_fn``).
+        max_episode_steps: episodes are truncated after this many steps.
+        nthread: rollout threads (``None``: one per CPU core, at most ``num_envs``; none, i.e.
+            the calling thread, for a single environment or a single core).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        embodiment: Embodiment,
+        num_envs: int,
+        reward_fn: RewardFn,
+        expert_fn: RewardFn | None = None,
+        max_episode_steps: int = 300,
+        nthread: int | None = None,
+    ) -> None:
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        self.embodiment = embodiment
+        self.num_envs = num_envs
+        self.reward_fn = reward_fn
+        self.expert_fn = expert_fn if expert_fn is not None else reward_fn
+        self.max_episode_steps = max_episode_steps
+        self.model, self._sensor_adr = embodiment.build_model()
+        self.dt = self.model.opt.timestep * embodiment.frame_skip
+        self._ctrl_offset, self._ctrl_scale = embodiment.control_map(self.model)
+        self._init_qpos = self._initial_qpos()
+        self._noisy_qpos = self._joint_qpos_mask()
+        self.nthread = self._default_threads(num_envs) if nthread is None else nthread
+        self._rollout = mujoco.rollout.Rollout(nthread=self.nthread)
+        self._models = [self.model] * num_envs  # rollout's unchecked path takes one model per row
+        self._datas = [mujoco.MjData(self.model) for _ in range(max(1, self.nthread))]
+        self._scratch = mujoco.MjData(self.model)
+
+        m, k = self.model, embodiment.frame_skip
+        self._nstate = mujoco.mj_stateSize(m, _STATE_SPEC)
+        self._state = np.zeros((num_envs, self._nstate))
+        self._control = np.zeros((num_envs, k, m.nu))
+        self._traj_state = np.zeros((num_envs, k, self._nstate))
+        self._traj_sensor = np.zeros((num_envs, k, m.nsensordata))
+        self._sensors = np.zeros((num_envs, m.nsensordata))
+        self._qpos_slice = slice(1, 1 + m.nq)  # FULLPHYSICS layout: time, qpos, qvel, act, ...
+        self._qvel_slice = slice(1 + m.nq, 1 + m.nq + m.nv)
+        self._check_state_layout()
+        self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._episode_return = np.zeros(num_envs)
+        self._episode_expert = np.zeros(num_envs)
+        self._rng = np.random.default_rng()
+
+        obs_dim = self.observe().shape[1]
+        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (m.nu,), np.float32)
+        self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
+
+    def _check_state_layout(self) -> None:
+        """Guard against a MuJoCo release that orders ``mjSTATE_FULLPHYSICS`` differently."""
+        m, d = self.model, self._scratch
+        d.qpos[:], d.qvel[:] = np.arange(m.nq) + 1.0, -np.arange(m.nv) - 1.0
+        row = np.zeros(self._nstate)
+        mujoco.mj_getState(m, d, row, _STATE_SPEC)
+        if not (np.array_equal(row[self._qpos_slice], d.qpos) and np.array_equal(row[self._qvel_slice], d.qvel)):
+            raise RuntimeError(f"mujoco {mujoco.__version__}: unexpected mjSTATE_FULLPHYSICS layout")
+        mujoco.mj_resetData(m, d)
+
+    @staticmethod
+    def _default_threads(num_envs: int) -> int:
+        threads = min(os.cpu_count() or 1, num_envs)
+        return threads if threads > 1 else 0
+
+    # ----------------------------------------------------------------- state views
+    @property
+    def qpos(self) -> np.ndarray:
+        """Generalised positions (N, nq) of the current states."""
+        return self._state[:, self._qpos_slice]
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """Generalised velocities (N, nv) of the current states."""
+        return self._state[:, self._qvel_slice]
+
+    @property
+    def physics_state(self) -> np.ndarray:
+        """MuJoCo ``mjSTATE_FULLPHYSICS`` state rows (N, nstate), for rendering or inspection."""
+        return self._state
+
+    def _body_arrays(self) -> BodyArrays:
+        nbody = len(self.embodiment.body_names)
+        block = self._sensors[:, self._sensor_adr : self._sensor_adr + SENSOR_WIDTH * nbody]
+        block = block.reshape(self.num_envs, nbody, SENSOR_WIDTH)
+        return BodyArrays(pos=block[..., 0:3], quat=block[..., 3:7], lin_vel=block[..., 7:10], ang_vel=block[..., 10:13])
+
+    def body_state(self) -> BodyState:
+        """The per-body state of all environments as float32 torch tensors (see ``BodyState``)."""
+        arrays = self._body_arrays()
+
+        def tensor(a: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+
+        return BodyState(
+            body_names=self.embodiment.body_names,
+            pos=tensor(arrays.pos),
+            quat=tensor(arrays.quat),
+            lin_vel=tensor(arrays.lin_vel),
+            ang_vel=tensor(arrays.ang_vel),
+            qpos=tensor(self.qpos),
+            qvel=tensor(self.qvel),
+        )
+
+    def observe(self) -> np.ndarray:
+        """Observations (N, obs_dim) of the current states, float32."""
+        obs = self.embodiment.observe(self.qpos, self.qvel, self._body_arrays())
+        return np.asarray(obs, dtype=np.float32)
+
+    # ----------------------------------------------------------------- reset
+    def _initial_qpos(self) -> np.ndarray:
+        if self.embodiment.init_qpos is None:
+            return self.model.qpos0.copy()
+        qpos = np.asarray(self.embodiment.init_qpos, dtype=np.float64)
+        if qpos.shape != (self.model.nq,):
+            raise ValueError(f"{self.embodiment.name}: init_qpos has {qpos.shape[0]} values, model nq is {self.model.nq}")
+        return qpos
+
+    def _joint_qpos_mask(self) -> np.ndarray:
+        """Which qpos entries are hinge or slide joint angles (reset noise leaves the free root alone)."""
+        m = self.model
+        mask = np.zeros(m.nq, dtype=bool)
+        for j in range(m.njnt):
+            if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                mask[m.jnt_qposadr[j]] = True
+        return mask
+
+    def set_state(self, row: int, qpos: np.ndarray, qvel: np.ndarray | None = None) -> None:
+        """Put environment ``row`` in configuration ``qpos`` (velocities ``qvel``, default zero).
+
+        Its body state is evaluated at once; its episode counters are left alone.
+        """
+        m, d = self.model, self._scratch
+        qpos = np.asarray(qpos, dtype=np.float64)
+        if qpos.shape != (m.nq,):
+            raise ValueError(f"qpos must have shape ({m.nq},), got {qpos.shape}")
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = qpos
+        d.qvel[:] = 0.0 if qvel is None else qvel
+        mujoco.mj_normalizeQuat(m, d.qpos)
+        mujoco.mj_forward(m, d)
+        mujoco.mj_getState(m, d, self._state[row], _STATE_SPEC)
+        self._sensors[row] = d.sensordata
+
+    def _reset_rows(self, rows: np.ndarray) -> None:
+        """Draw fresh initial states for the environments ``rows``."""
+        m, e = self.model, self.embodiment
+        for i in rows:
+            noise = self._rng.uniform(-e.reset_qpos_noise, e.reset_qpos_noise, m.nq)
+            self.set_state(i, self._init_qpos + noise * self._noisy_qpos, self._rng.normal(0.0, e.reset_qvel_noise, m.nv))
+        self._steps[rows] = 0
+        self._episode_return[rows] = 0.0
+        self._episode_expert[rows] = 0.0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        """Reset every environment; a ``seed`` makes the whole run (resets and autoresets) repeatable."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._reset_rows(np.arange(self.num_envs))
+        return self.observe(), {}
+
+    # ----------------------------------------------------------------- step
+    def advance(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step physics for every environment without autoreset.
+
+        Returns reward (N,), expert reward (N,), terminated (N,) and truncated (N,) for the step.
+        """
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (self.num_envs, self.model.nu):
+            raise ValueError(f"actions must have shape {(self.num_envs, self.model.nu)}, got {actions.shape}")
+        actions = np.clip(actions, -1.0, 1.0)
+        self._control[:] = (self._ctrl_offset + self._ctrl_scale * actions)[:, None, :]
+        self._rollout.rollout(
+            self._models, self._datas, self._state, self._control,
+            control_spec=mujoco.mjtState.mjSTATE_CTRL.value, skip_checks=True,
+            nstep=self.embodiment.frame_skip, state=self._traj_state, sensordata=self._traj_sensor,
+        )
+        self._state[:] = self._traj_state[:, -1]
+        self._sensors[:] = self._traj_sensor[:, -1]
+        self._steps += 1
+
+        state = self.body_state()
+        action_t = torch.from_numpy(actions.astype(np.float32))
+        reward = self._evaluate(self.reward_fn, state, action_t)
+        expert = reward if self.expert_fn is self.reward_fn else self._evaluate(self.expert_fn, state, action_t)
+        unstable = ~np.isfinite(self._state).all(axis=1)
+        reward[unstable], expert[unstable] = 0.0, 0.0
+        terminated = self.embodiment.is_fallen(self.qpos, self._body_arrays()) | unstable
+        truncated = (self._steps >= self.max_episode_steps) & ~terminated
+        self._episode_return += reward
+        self._episode_expert += expert
+        return reward, expert, terminated, truncated
+
+    def _evaluate(self, reward_fn: RewardFn, state: BodyState, action: torch.Tensor) -> np.ndarray:
+        """Call a reward function and check that it returned one value per environment."""
+        value = reward_fn(state, action)
+        if not isinstance(value, torch.Tensor) or value.shape != (self.num_envs,):
+            shape = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
+            name = getattr(reward_fn, "__name__", repr(reward_fn))
+            raise ValueError(f"reward function {name} must return a tensor of shape ({self.num_envs},), got {shape}")
+        return value.detach().cpu().numpy().astype(np.float64)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Gymnasium vector step with same-step autoreset (see the module docstring)."""
+        reward, expert, terminated, truncated = self.advance(actions)
+        done = terminated | truncated
+        info: dict[str, Any] = {"expert_reward": expert}
+        obs = self.observe()
+        if done.any():
+            rows = np.flatnonzero(done)
+            final_obs = np.zeros_like(obs)
+            final_obs[rows] = obs[rows]
+            info["final_obs"], info["_final_obs"] = final_obs, done.copy()
+            info["episode"] = {
+                "r": np.where(done, self._episode_return, 0.0),
+                "expert": np.where(done, self._episode_expert, 0.0),
+                "l": np.where(done, self._steps, 0),
+            }
+            info["_episode"] = done.copy()
+            self._reset_rows(rows)
+            obs[rows] = self.observe()[rows]
+        return obs, reward.astype(np.float32), terminated, truncated, info
+
+    def close(self, **kwargs: Any) -> None:
+        """Stop the rollout thread pool."""
+        if getattr(self, "_rollout", None) is not None:
+            self._rollout.close()
+            self._rollout = None

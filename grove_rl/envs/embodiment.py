@@ -1,0 +1,123 @@
+"""What an embodiment is: a MuJoCo model, the bodies it reports, and its episode rules.
+
+The batched environment is generic; everything specific to a robot lives in an
+:class:`Embodiment`: its MJCF file, the bodies exposed to reward functions (in a fixed
+order), the control period, how actions map to actuator controls, the reset distribution,
+the observation and the fall test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+#: Values per body in the sensor block appended to every model: pos 3, quat 4, lin vel 3, ang vel 3.
+SENSOR_WIDTH = 13
+
+_BODY_SENSORS = (
+    mujoco.mjtSensor.mjSENS_FRAMEPOS,
+    mujoco.mjtSensor.mjSENS_FRAMEQUAT,
+    mujoco.mjtSensor.mjSENS_FRAMELINVEL,
+    mujoco.mjtSensor.mjSENS_FRAMEANGVEL,
+)
+
+
+@dataclass(frozen=True)
+class BodyArrays:
+    """Numpy view of the per-body state of N environments (world frame; see ``body_state``)."""
+
+    pos: np.ndarray
+    quat: np.ndarray
+    lin_vel: np.ndarray
+    ang_vel: np.ndarray
+
+
+ObserveFn = Callable[[np.ndarray, np.ndarray, BodyArrays], np.ndarray]
+FallenFn = Callable[[np.ndarray, BodyArrays], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Embodiment:
+    """A robot in MuJoCo and its episode rules.
+
+    Attributes:
+        name: registry key, e.g. ``"ant"``.
+        model_path: the MJCF file.
+        body_names: bodies reported to reward functions, in this order.
+        frame_skip: physics steps per environment step.
+        observe: ``(qpos (N,nq), qvel (N,nv), bodies) -> obs (N, obs_dim)``.
+        is_fallen: ``(qpos, bodies) -> bool (N,)``; a fallen episode terminates.
+        default_task: name of the expert task used when none is given.
+        policy_widths: hidden widths of the policy and value MLPs.
+        learning_rate: PPO's initial learning rate for this embodiment.
+        reset_qpos_noise: half-width of the uniform noise added to hinge and slide joint
+            positions at reset (a free root keeps its initial position and orientation).
+        reset_qvel_noise: standard deviation of the Gaussian velocities at reset.
+        init_qpos: joint positions at reset (``None``: the model's ``qpos0``).
+        action_offset, action_scale: ``ctrl = offset + scale * action`` for actions in [-1, 1]
+            (``None``: the centre and half-width of each actuator's control range).
+        rename_bodies: names given to unnamed bodies of a third-party MJCF, by body id.
+        camera_distance: distance (m) of the video camera that tracks the first body.
+    """
+
+    name: str
+    model_path: Path
+    body_names: tuple[str, ...]
+    frame_skip: int
+    observe: ObserveFn
+    is_fallen: FallenFn
+    default_task: str
+    policy_widths: tuple[int, ...]
+    learning_rate: float
+    reset_qpos_noise: float = 0.01
+    reset_qvel_noise: float = 0.01
+    init_qpos: tuple[float, ...] | None = None
+    action_offset: tuple[float, ...] | None = None
+    action_scale: tuple[float, ...] | float | None = None
+    rename_bodies: dict[int, str] = field(default_factory=dict)
+    camera_distance: float = 3.0
+
+    def build_model(self) -> tuple[mujoco.MjModel, int]:
+        """Compile the model with a body-state sensor block appended.
+
+        Returns the model and the address in ``sensordata`` where the block starts; the block
+        holds, per body in ``body_names`` order, framepos, framequat, framelinvel, frameangvel.
+        """
+        if not self.model_path.is_file():
+            raise FileNotFoundError(f"{self.name}: MJCF model not found at {self.model_path}")
+        spec = mujoco.MjSpec.from_file(str(self.model_path))
+        for body_id, new_name in self.rename_bodies.items():
+            spec.bodies[body_id].name = new_name
+        present = {body.name for body in spec.bodies}
+        missing = [name for name in self.body_names if name not in present]
+        if missing:
+            raise ValueError(f"{self.model_path}: bodies {missing} not in the model (has {sorted(present)})")
+        before = spec.compile().nsensordata
+        for name in self.body_names:
+            for sensor_type in _BODY_SENSORS:
+                spec.add_sensor(
+                    name=f"grove_{name}_{int(sensor_type)}",
+                    type=sensor_type,
+                    objtype=mujoco.mjtObj.mjOBJ_XBODY,  # the body frame, not its inertial frame
+                    objname=name,
+                )
+        model = spec.compile()
+        if model.nsensordata - before != SENSOR_WIDTH * len(self.body_names):
+            raise RuntimeError(f"{self.name}: unexpected sensor block size {model.nsensordata - before}")
+        return model, before
+
+    def control_map(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+        """Offset and scale (each (nu,)) mapping actions in [-1, 1] to actuator controls."""
+        low, high = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+        offset = np.asarray(self.action_offset, dtype=np.float64) if self.action_offset is not None else (low + high) / 2
+        if self.action_scale is None:
+            scale = (high - low) / 2
+        else:
+            scale = np.broadcast_to(np.asarray(self.action_scale, dtype=np.float64), (model.nu,)).copy()
+        if offset.shape != (model.nu,):
+            raise ValueError(f"{self.name}: action_offset has {offset.shape[0]} values, the model has {model.nu} actuators")
+        return offset, scale

@@ -1,0 +1,7 @@
+"""PPO for the batched MuJoCo envs: config, actor-critic, observation normaliser, training loop."""
+
+from grove_rl.ppo.agent import ActorCritic
+from grove_rl.ppo.config import PPOConfig
+from grove_rl.ppo.train import TrainResult, train
+
+__all__ = ["ActorCritic", "PPOConfig", "TrainResult", "train"]

@@ -1,0 +1,74 @@
+"""PPO arguments, CleanRL style: one dataclass, one docstring line per field."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class PPOConfig:
+    """Arguments of one PPO run; ``None`` fields take the embodiment's default."""
+
+    env: str = "ant"
+    """embodiment name (see ``grove_rl.envs.EMBODIMENTS``)"""
+    task: str | None = None
+    """expert task logged as the evaluation signal (None: the embodiment's default task)"""
+    reward: str = "expert"
+    """the optimised reward: ``expert`` (the task's expert reward) or a hook given to ``train``"""
+    total_steps: int = 1_000_000
+    """environment steps to collect over the whole run (summed over environments)"""
+    num_envs: int = 64
+    """parallel environments"""
+    num_steps: int = 32
+    """steps per environment per rollout; a rollout batch is ``num_envs * num_steps``"""
+    seed: int = 0
+    """seed of the environments, the policy's initialisation and its sampling"""
+    learning_rate: float | None = None
+    """initial Adam learning rate (None: 3e-4 for Ant/ANYmal/cart-pole, 5e-4 for the humanoid)"""
+    policy_widths: tuple[int, ...] | None = None
+    """hidden widths of the ELU MLPs (None: [256, 128, 64] for Ant/ANYmal, [400, 200, 100] for the humanoid)"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """lambda of generalised advantage estimation"""
+    clip_coef: float = 0.2
+    """PPO's ratio clipping range"""
+    update_epochs: int = 5
+    """passes over each rollout batch"""
+    num_minibatches: int = 4
+    """minibatches per pass"""
+    kl_threshold: float = 0.008
+    """target KL of the adaptive learning rate, checked after every epoch on the epoch's mean KL(old || new):
+    /1.5 above twice this, x1.5 below half of it"""
+    min_learning_rate: float = 1e-6
+    """lower bound of the adaptive learning rate"""
+    max_learning_rate: float = 1e-2
+    """upper bound of the adaptive learning rate"""
+    value_coef: float = 1.0
+    """weight of the value loss"""
+    entropy_coef: float = 0.0
+    """weight of the entropy bonus"""
+    max_grad_norm: float = 1.0
+    """gradient norm clip, applied to the actor and the critic separately"""
+    init_log_std: float = 0.0
+    """initial log standard deviation of the Gaussian policy"""
+    max_episode_steps: int = 300
+    """episode length before truncation"""
+    nthread: int | None = None
+    """MuJoCo rollout threads (None: one per core)"""
+    checkpoint_every: int = 50
+    """save the policy every this many updates (and at the end)"""
+    progress_bar: bool = True
+    """show a tqdm progress bar"""
+
+    def __post_init__(self) -> None:
+        for name in ("total_steps", "num_envs", "num_steps", "update_epochs", "num_minibatches", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if (self.num_envs * self.num_steps) % self.num_minibatches:
+            raise ValueError(
+                f"num_envs * num_steps ({self.num_envs * self.num_steps}) must divide into "
+                f"num_minibatches ({self.num_minibatches})"
+            )
+        if self.policy_widths is not None:
+            self.policy_widths = tuple(int(w) for w in self.policy_widths)

@@ -1,0 +1,282 @@
+"""One readable PPO training loop (CleanRL style) over the batched MuJoCo env.
+
+The optimised reward is a hook, ``reward_fn(state, action) -> (N,)``, evaluated batched on the
+body-state tensors inside the env step; the task's expert reward is logged alongside, whatever
+is optimised. Per update the run directory gets a row in ``progress.csv`` and TensorBoard
+scalars under ``tb/``; the policy is saved to ``policy/`` every ``checkpoint_every`` updates and
+at the end, with ``curve.png`` and ``summary.json`` (reward distance, final expert return).
+
+Observation statistics are frozen while a rollout is collected, then merged with the rollout's
+observations; the behaviour log-probabilities and values are recomputed with the new
+statistics before the update, so the PPO ratio starts at 1. Truncated episodes bootstrap
+from the value of their final observation; terminated ones (falls) do not.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from grove_rl.ppo.checkpoint import save_policy
+from grove_rl.envs.batched import BatchedMujocoEnv, RewardFn
+from grove_rl.envs.factory import make_vector_env
+from grove_rl.metrics import plot_training_curve, reward_distance
+from grove_rl.ppo.agent import ActorCritic
+from grove_rl.ppo.config import PPOConfig
+from grove_rl.rewards.expert import ExpertTask, get_task
+
+CSV_FIELDS = (
+    "update", "global_step", "wall_s", "steps_per_s", "learning_rate", "policy_loss", "value_loss",
+    "entropy", "approx_kl", "clip_fraction", "reward_per_step", "expert_reward_per_step",
+    "episodes", "episode_return", "episode_expert_return", "episode_length",
+)
+
+
+@dataclass
+class TrainResult:
+    """What a run produced: its directory, the per-update log rows and the summary figures."""
+
+    run_dir: Path
+    global_step: int
+    history: list[dict[str, float]] = field(default_factory=list)
+    reward_distance: float = math.nan
+    final_expert_return: float = math.nan
+
+
+@dataclass
+class _Rollout:
+    obs: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    dones: torch.Tensor
+    next_obs: torch.Tensor
+    next_done: torch.Tensor
+
+
+def _gaussian_kl(mu_old: torch.Tensor, std_old: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """Mean KL(old || new) between diagonal Gaussians."""
+    kl = torch.log(std / std_old) + (std_old**2 + (mu_old - mu) ** 2) / (2.0 * std**2) - 0.5
+    return kl.sum(-1).mean()
+
+
+def _gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, next_value: torch.Tensor,
+         next_done: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
+    """Generalised advantage estimates; ``dones[t]`` flags that ``obs[t]`` starts a new episode."""
+    steps = rewards.shape[0]
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(next_value)
+    for t in reversed(range(steps)):
+        not_done = 1.0 - (next_done if t == steps - 1 else dones[t + 1])
+        following = next_value if t == steps - 1 else values[t + 1]
+        delta = rewards[t] + gamma * following * not_done - values[t]
+        last = delta + gamma * lam * not_done * last
+        advantages[t] = last
+    return advantages
+
+
+class _RunLog:
+    """CSV, TensorBoard and the in-memory history of one run."""
+
+    def __init__(self, run_dir: Path) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.history: list[dict[str, float]] = []
+        self._csv_file = (run_dir / "progress.csv").open("w", newline="")
+        self._csv = csv.DictWriter(self._csv_file, fieldnames=CSV_FIELDS)
+        self._csv.writeheader()
+        self._tb = SummaryWriter(str(run_dir / "tb"))
+
+    def write(self, row: dict[str, float]) -> None:
+        self.history.append(row)
+        self._csv.writerow(row)
+        self._csv_file.flush()
+        for key, value in row.items():
+            if key not in ("update", "global_step") and not math.isnan(value):
+                self._tb.add_scalar(f"train/{key}", value, int(row["global_step"]))
+
+    def close(self) -> None:
+        self._csv_file.close()
+        self._tb.close()
+
+
+def _collect(env: BatchedMujocoEnv, agent: ActorCritic, config: PPOConfig, next_obs: torch.Tensor,
+             next_done: torch.Tensor, episodes: dict[str, list[float]]) -> tuple[_Rollout, dict[str, float]]:
+    """Run ``num_steps`` steps of every env with the current policy."""
+    T, N = config.num_steps, config.num_envs
+    obs = torch.zeros((T, N) + next_obs.shape[1:])
+    actions = torch.zeros((T, N, env.single_action_space.shape[0]))
+    rewards, dones = torch.zeros((T, N)), torch.zeros((T, N))
+    reward_sum = expert_sum = 0.0
+    for t in range(T):
+        obs[t], dones[t] = next_obs, next_done
+        with torch.no_grad():
+            actions[t] = agent.act(next_obs)
+        o, r, terminated, truncated, info = env.step(actions[t].numpy())
+        reward = torch.from_numpy(r).float()
+        reward_sum += float(reward.mean())
+        if truncated.any():  # bootstrap truncated episodes from their final observation
+            with torch.no_grad():
+                final_value = agent.value(torch.from_numpy(info["final_obs"]))
+            reward = reward + config.gamma * final_value * torch.from_numpy(truncated).float()
+        rewards[t] = reward
+        expert_sum += float(np.mean(info["expert_reward"]))
+        if "episode" in info:
+            ended = info["_episode"]
+            episodes["return"] += info["episode"]["r"][ended].tolist()
+            episodes["expert"] += info["episode"]["expert"][ended].tolist()
+            episodes["length"] += info["episode"]["l"][ended].tolist()
+        next_obs = torch.from_numpy(o)
+        next_done = torch.from_numpy(terminated | truncated).float()
+    stats = {"reward_per_step": reward_sum / T, "expert_reward_per_step": expert_sum / T}
+    return _Rollout(obs, actions, rewards, dones, next_obs, next_done), stats
+
+
+def _update(agent: ActorCritic, optimizer: torch.optim.Optimizer, rollout: _Rollout, config: PPOConfig,
+            generator: torch.Generator) -> dict[str, float]:
+    """Merge observation statistics, recompute the behaviour policy, run the PPO epochs."""
+    T, N = rollout.rewards.shape
+    agent.obs_norm.update(rollout.obs)
+    flat_obs = rollout.obs.reshape(T * N, -1)
+    flat_actions = rollout.actions.reshape(T * N, -1)
+    with torch.no_grad():
+        dist = agent.distribution(flat_obs)
+        old_mu, old_std = dist.mean, dist.stddev
+        old_logprob = dist.log_prob(flat_actions).sum(-1)
+        values = agent.value(flat_obs).reshape(T, N)
+        next_value = agent.value(rollout.next_obs)
+    advantages = _gae(rollout.rewards, values, rollout.dones, next_value, rollout.next_done,
+                      config.gamma, config.gae_lambda).reshape(-1)
+    returns = advantages + values.reshape(-1)
+
+    batch = T * N
+    minibatch = batch // config.num_minibatches
+    sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0, "clip_fraction": 0.0}
+    count = 0
+    for _ in range(config.update_epochs):
+        order = torch.randperm(batch, generator=generator)
+        epoch_kl = 0.0
+        for start in range(0, batch, minibatch):
+            idx = order[start : start + minibatch]
+            dist = agent.distribution(flat_obs[idx])
+            logratio = dist.log_prob(flat_actions[idx]).sum(-1) - old_logprob[idx]
+            ratio = logratio.exp()
+            adv = advantages[idx]
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            policy_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - config.clip_coef, 1 + config.clip_coef)).mean()
+            value_loss = 0.5 * ((agent.value(flat_obs[idx]) - returns[idx]) ** 2).mean()
+            entropy = dist.entropy().sum(-1).mean()
+            loss = policy_loss + config.value_coef * value_loss - config.entropy_coef * entropy
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_([*agent.actor.parameters(), agent.log_std], config.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(agent.critic.parameters(), config.max_grad_norm)
+            optimizer.step()
+
+            with torch.no_grad():
+                kl = float(_gaussian_kl(old_mu[idx], old_std[idx], dist.mean, dist.stddev))
+            epoch_kl += kl / config.num_minibatches
+            sums["policy_loss"] += policy_loss.item()
+            sums["value_loss"] += value_loss.item()
+            sums["entropy"] += entropy.item()
+            sums["approx_kl"] += kl
+            sums["clip_fraction"] += ((ratio.detach() - 1.0).abs() > config.clip_coef).float().mean().item()
+            count += 1
+        _adapt_learning_rate(optimizer, epoch_kl, config)
+    return {key: value / count for key, value in sums.items()}
+
+
+def _adapt_learning_rate(optimizer: torch.optim.Optimizer, kl: float, config: PPOConfig) -> None:
+    """rl_games' rule, once per epoch on its mean KL: /1.5 above 2 x threshold, x1.5 below threshold / 2."""
+    for group in optimizer.param_groups:
+        if kl > 2.0 * config.kl_threshold:
+            group["lr"] = max(group["lr"] / 1.5, config.min_learning_rate)
+        elif kl < config.kl_threshold / 2.0:
+            group["lr"] = min(group["lr"] * 1.5, config.max_learning_rate)
+
+
+def _mean(values: list[float]) -> float:
+    return float(np.mean(values)) if values else math.nan
+
+
+def train(config: PPOConfig, run_dir: Path, reward_fn: RewardFn | None = None) -> TrainResult:
+    """Train a policy with PPO and write logs, checkpoints, ``curve.png`` and ``summary.json``.
+
+    ``reward_fn`` is the optimised reward hook; ``None`` optimises the task's expert reward.
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    env = make_vector_env(config.env, config.num_envs, config.task, reward_fn,
+                          config.max_episode_steps, config.nthread)
+    task: ExpertTask = get_task(config.task or env.embodiment.default_task, config.env)
+    widths = config.policy_widths or env.embodiment.policy_widths
+    obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
+    agent = ActorCritic(obs_dim, act_dim, widths, config.init_log_std)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate or env.embodiment.learning_rate, eps=1e-5)
+    (run_dir / "config.json").write_text(json.dumps({**asdict(config), "task": task.name}, indent=2))
+
+    batch = config.num_envs * config.num_steps
+    num_updates = math.ceil(config.total_steps / batch)
+    log = _RunLog(run_dir)
+    obs, _ = env.reset(seed=config.seed)
+    next_obs, next_done = torch.from_numpy(obs), torch.zeros(config.num_envs)
+    curve_steps: list[float] = []
+    curve_returns: list[float] = []
+    global_step, start = 0, time.perf_counter()
+    bar = tqdm(total=num_updates * batch, disable=not config.progress_bar, unit="step", desc=f"ppo {config.env}")
+
+    def checkpoint() -> None:
+        save_policy(run_dir / "policy", agent, config, obs_dim, act_dim, tuple(widths), task.name, global_step)
+
+    try:
+        for update in range(1, num_updates + 1):
+            episodes: dict[str, list[float]] = {"return": [], "expert": [], "length": []}
+            rollout, stats = _collect(env, agent, config, next_obs, next_done, episodes)
+            next_obs, next_done = rollout.next_obs, rollout.next_done
+            global_step += batch
+            losses = _update(agent, optimizer, rollout, config, generator)
+            wall = time.perf_counter() - start
+            row = {
+                "update": update, "global_step": global_step, "wall_s": wall, "steps_per_s": global_step / wall,
+                "learning_rate": optimizer.param_groups[0]["lr"], **losses,
+                **stats,
+                "episodes": len(episodes["expert"]), "episode_return": _mean(episodes["return"]),
+                "episode_expert_return": _mean(episodes["expert"]), "episode_length": _mean(episodes["length"]),
+            }
+            log.write(row)
+            if episodes["expert"]:
+                curve_steps.append(global_step)
+                curve_returns.append(row["episode_expert_return"])
+            bar.update(batch)
+            bar.set_postfix(expert_return=f"{row['episode_expert_return']:.1f}", lr=f"{row['learning_rate']:.1e}")
+            if update % config.checkpoint_every == 0:
+                checkpoint()
+        checkpoint()
+    finally:
+        bar.close()
+        log.close()
+        env.close()
+
+    result = TrainResult(run_dir, global_step, log.history)
+    result.reward_distance = reward_distance(curve_steps, curve_returns, num_updates * batch, task.return_low, task.return_high)
+    tail = curve_returns[-max(1, len(curve_returns) // 10):]
+    result.final_expert_return = _mean(tail)
+    if curve_steps:
+        plot_training_curve(run_dir / "curve.png", curve_steps, curve_returns, task.return_low, task.return_high,
+                            title=f"{config.env}: {task.description} (reward: {config.reward})")
+    summary = {
+        "env": config.env, "task": task.name, "reward": config.reward, "global_step": global_step,
+        "wall_s": time.perf_counter() - start, "reward_distance": result.reward_distance,
+        "final_expert_return": result.final_expert_return,
+        "return_low": task.return_low, "return_high": task.return_high,
+    }
+    summary = {key: (None if isinstance(v, float) and math.isnan(v) else v) for key, v in summary.items()}
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return result

@@ -1,0 +1,112 @@
+"""Expert rewards of the paper's benchmark tasks, computed batched from ``BodyState``.
+
+Each task is an evaluation signal logged during any training, whatever reward is optimised,
+and can itself be optimised (``--reward expert``). ``return_low`` / ``return_high`` are the
+per-episode expert returns that map to 0 and 1 in the normalised curve of the reward
+distance (see ``grove_rl.metrics``); they are fixed references, not fitted to any run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from grove_rl.envs.batched import RewardFn
+from grove_rl.envs.body_state import BodyState
+from grove_rl.envs.embodiments import ANYMAL_STAND_HEIGHT
+
+EPISODE_STEPS = 300
+
+
+@dataclass(frozen=True)
+class ExpertTask:
+    """A benchmark task: its reward and the references that normalise its episode return."""
+
+    name: str
+    embodiment: str
+    description: str
+    reward: RewardFn
+    return_low: float
+    return_high: float
+
+
+def run_forward(state: BodyState, action: torch.Tensor) -> torch.Tensor:
+    """Ant "running forward": world x velocity of the torso, m/s."""
+    return state.lin_vel[:, state.index("torso"), 0]
+
+
+def keep_upright(state: BodyState, action: torch.Tensor) -> torch.Tensor:
+    """Cart-pole "keep upright": cosine of the pole's tilt from vertical (1 = upright)."""
+    return state.axis("pole", 2)[:, 2]
+
+
+def walk_sideways(state: BodyState, action: torch.Tensor) -> torch.Tensor:
+    """ANYmal "walk sideways": world y velocity of the base (towards the robot's left at yaw 0), m/s."""
+    return state.lin_vel[:, state.index("base"), 1]
+
+
+def jump_up(state: BodyState, action: torch.Tensor) -> torch.Tensor:
+    """ANYmal "jump up": height of the base above the ground, m."""
+    return state.pos[:, state.index("base"), 2]
+
+
+#: Feet higher than this above their height at rest (m) count as lifted in the bow reward.
+FOOT_LIFT_SCALE = 0.05
+FOOT_REST_HEIGHT = 0.085
+BOW_TOLERANCE = math.pi / 8
+
+
+def torso_pitch(state: BodyState) -> torch.Tensor:
+    """Forward pitch (rad) of the humanoid's torso: 0 upright, pi/2 horizontal facing down.
+
+    Measured as the angle of the torso's up axis from vertical, signed positive towards the
+    pelvis's horizontal forward direction.
+    """
+    up = state.axis("torso", 2)
+    forward = state.axis("pelvis", 0)[:, :2]
+    forward = forward / forward.norm(dim=1, keepdim=True).clamp_min(1e-6)
+    lean = (up[:, :2] * forward).sum(dim=1)
+    return torch.atan2(lean, up[:, 2])
+
+
+def bow(state: BodyState, action: torch.Tensor) -> torch.Tensor:
+    """Humanoid "bow at a right angle": torso pitch near 90 degrees with both feet planted.
+
+    ``exp(-((pitch - pi/2) / (pi/8))^2)`` times, per foot, ``exp(-(lift / 0.05)^2)`` where lift
+    is the foot frame's height above its rest height (0.085 m), clamped at zero; in [0, 1].
+    """
+    pitch_term = torch.exp(-(((torso_pitch(state) - math.pi / 2) / BOW_TOLERANCE) ** 2))
+    feet = torch.tensor([state.index("right_foot"), state.index("left_foot")])
+    lift = (state.pos[:, feet, 2] - FOOT_REST_HEIGHT).clamp_min(0.0)
+    feet_term = torch.exp(-((lift / FOOT_LIFT_SCALE) ** 2)).prod(dim=1)
+    return pitch_term * feet_term
+
+
+EXPERT_TASKS: dict[str, ExpertTask] = {
+    task.name: task
+    for task in (
+        ExpertTask("run_forward", "ant", "running forward", run_forward,
+                   return_low=0.0, return_high=EPISODE_STEPS * 2.0),
+        ExpertTask("keep_upright", "cartpole", "keep the pole upright", keep_upright,
+                   return_low=0.0, return_high=EPISODE_STEPS * 1.0),
+        ExpertTask("walk_sideways", "anymal_c", "walk sideways", walk_sideways,
+                   return_low=0.0, return_high=EPISODE_STEPS * 1.0),
+        ExpertTask("jump_up", "anymal_c", "jump up", jump_up,
+                   return_low=EPISODE_STEPS * ANYMAL_STAND_HEIGHT, return_high=EPISODE_STEPS * (ANYMAL_STAND_HEIGHT + 0.3)),
+        ExpertTask("bow", "humanoid15", "bow at a right angle", bow,
+                   return_low=0.0, return_high=EPISODE_STEPS * 1.0),
+    )
+}
+
+
+def get_task(name: str, embodiment: str | None = None) -> ExpertTask:
+    """The expert task ``name``; checks it belongs to ``embodiment`` when one is given."""
+    if name not in EXPERT_TASKS:
+        raise KeyError(f"unknown expert task {name!r}; choose one of {sorted(EXPERT_TASKS)}")
+    task = EXPERT_TASKS[name]
+    if embodiment is not None and task.embodiment != embodiment:
+        valid = sorted(t.name for t in EXPERT_TASKS.values() if t.embodiment == embodiment)
+        raise ValueError(f"task {name!r} is for {task.embodiment!r}, not {embodiment!r}; tasks for it: {valid}")
+    return task

@@ -1,0 +1,120 @@
+"""PPO: normaliser, GAE, checkpoints, and learning cart-pole with the expert reward."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from grove_rl.ppo import ActorCritic, PPOConfig, train
+from grove_rl.ppo.checkpoint import load_policy, save_policy
+from grove_rl.ppo.normalizer import RunningNormalizer
+from grove_rl.ppo.train import _gae
+
+torch.set_num_threads(1)
+
+
+def test_running_normalizer_matches_the_statistics_of_all_batches():
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(3.0, 2.0, size=(n, 4)) for n in (5, 50, 7)]
+    norm = RunningNormalizer(4)
+    for batch in batches:
+        norm.update(torch.from_numpy(batch))
+    everything = np.concatenate(batches)
+    np.testing.assert_allclose(norm.mean.numpy(), everything.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(norm.var.numpy(), everything.var(0), rtol=1e-6)
+    out = norm(torch.from_numpy(everything).float())
+    np.testing.assert_allclose(out.mean(0).numpy(), 0.0, atol=1e-5)
+
+
+def test_gae_matches_a_hand_computation():
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [1.0], [1.5]])
+    dones = torch.tensor([[0.0], [0.0], [1.0]])  # obs[2] starts a new episode
+    next_value, next_done = torch.tensor([2.0]), torch.tensor([0.0])
+    gamma, lam = 0.9, 0.8
+    adv = _gae(rewards, values, dones, next_value, next_done, gamma, lam)
+    d2 = 3.0 + gamma * 2.0 - 1.5
+    d1 = 2.0 - 1.0  # obs[2] is a new episode: no bootstrap across the boundary
+    d0 = 1.0 + gamma * 1.0 - 0.5
+    expected = [d0 + gamma * lam * d1, d1, d2]
+    np.testing.assert_allclose(adv.squeeze(1).numpy(), expected, rtol=1e-6)
+
+
+def test_checkpoint_round_trip_and_errors(tmp_path):
+    torch.manual_seed(0)
+    agent = ActorCritic(5, 2, (16, 8))
+    agent.obs_norm.update(torch.randn(100, 5) * 3 + 1)
+    save_policy(tmp_path / "policy", agent, PPOConfig(env="cartpole"), 5, 2, (16, 8), "keep_upright", 123)
+    loaded, meta = load_policy(tmp_path / "policy")
+    obs = torch.randn(7, 5)
+    torch.testing.assert_close(loaded.act(obs, deterministic=True), agent.act(obs, deterministic=True))
+    assert meta["global_step"] == 123 and meta["env"] == "cartpole"
+    config = json.loads((tmp_path / "policy" / "config.json").read_text())
+    del config["obs_dim"]
+    (tmp_path / "policy" / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=r"config.json: missing fields \['obs_dim'\]"):
+        load_policy(tmp_path / "policy")
+    with pytest.raises(FileNotFoundError, match="checkpoint file missing"):
+        load_policy(tmp_path)
+
+
+def test_config_rejects_bad_sizes():
+    with pytest.raises(ValueError, match="num_envs"):
+        PPOConfig(num_envs=0)
+    with pytest.raises(ValueError, match="num_minibatches"):
+        PPOConfig(num_envs=3, num_steps=5, num_minibatches=4)
+
+
+def test_ppo_learns_to_keep_the_cartpole_upright(tmp_path):
+    """A learning test: the expert return of 300 steps upright is reached on a small budget."""
+    config = PPOConfig(env="cartpole", total_steps=40_960, num_envs=16, num_steps=64, seed=1, progress_bar=False)
+    result = train(config, tmp_path)
+    returns = [row["episode_expert_return"] for row in result.history if row["episodes"]]
+    assert np.mean(returns[:2]) < 100  # the untrained policy drops the pole quickly
+    assert result.final_expert_return > 250  # out of 300
+    assert result.reward_distance < 0.6
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["reward_distance"] == pytest.approx(result.reward_distance)
+    assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
+    header = (tmp_path / "progress.csv").read_text().splitlines()[0]
+    assert "episode_expert_return" in header and "approx_kl" in header
+    assert any((tmp_path / "tb").iterdir())
+    loaded, meta = load_policy(tmp_path / "policy")
+    assert meta["global_step"] == result.global_step
+
+
+def test_a_custom_reward_hook_is_optimised_while_the_expert_is_logged(tmp_path):
+    calls = []
+
+    def alive_bonus(state, action):
+        calls.append(state.pos.shape)
+        return torch.ones(state.pos.shape[0])
+
+    config = PPOConfig(env="cartpole", total_steps=1024, num_envs=8, num_steps=64, progress_bar=False, reward="alive")
+    result = train(config, tmp_path, reward_fn=alive_bonus)
+    assert calls and calls[0] == (8, 2, 3)
+    row = result.history[-1]
+    assert row["reward_per_step"] == pytest.approx(1.0)
+    assert row["expert_reward_per_step"] < 1.0 and not math.isnan(row["expert_reward_per_step"])
+
+
+@pytest.mark.heavy
+def test_ppo_makes_the_ant_run_forward(tmp_path):
+    config = PPOConfig(env="ant", total_steps=100_000, seed=0, progress_bar=False)
+    result = train(config, tmp_path)
+    returns = [row["episode_expert_return"] for row in result.history if row["episodes"]]
+    assert result.final_expert_return > np.mean(returns[:3]) + 15.0
+
+
+def test_a_training_run_is_repeatable_under_its_seed(tmp_path):
+    def run(name: str, seed: int) -> list[tuple[float, float]]:
+        config = PPOConfig(env="cartpole", total_steps=1024, num_envs=8, num_steps=64, seed=seed, progress_bar=False)
+        return [(row["policy_loss"], row["expert_reward_per_step"]) for row in train(config, tmp_path / name).history]
+
+    first = run("a", 5)
+    assert run("b", 5) == first
+    assert run("c", 6) != first
