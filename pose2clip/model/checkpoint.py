@@ -1,0 +1,131 @@
+"""Checkpoint files: ``config.json`` + ``model.safetensors`` in a directory or a Hub repo.
+
+Pickle is never loaded: ``.bin``/``.pt``/``.pth``/``.ckpt``/``.pkl`` files, and files named
+``model.safetensors`` that really hold a pickle or a zip archive, are refused.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from pose2clip.model.config import CheckpointError, Pose2CLIPConfig
+
+CONFIG_NAME = "config.json"
+WEIGHTS_NAME = "model.safetensors"
+PICKLE_SUFFIXES = (".bin", ".pt", ".pth", ".ckpt", ".pkl", ".pickle")
+_HUB_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
+
+
+def _refuse_pickle(path: Path) -> None:
+    raise CheckpointError(
+        f"{path}: refusing to load a pickle file (it can run arbitrary code); "
+        f"expected {WEIGHTS_NAME} (safetensors) with {CONFIG_NAME}"
+    )
+
+
+def _check_not_pickle(path: Path) -> None:
+    """Refuse a weights file whose first bytes are a pickle or zip (torch.save) signature."""
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if head.startswith(b"PK\x03\x04") or head[:1] == b"\x80":
+        _refuse_pickle(path)
+
+
+def save_checkpoint(directory: str | os.PathLike, config: Pose2CLIPConfig, state: dict[str, torch.Tensor]) -> Path:
+    """Write config.json and model.safetensors into ``directory`` (created if needed).
+
+    Both files are written to temporary names first, so an interrupted save never leaves a
+    half-written checkpoint over a good one.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    tmp_weights = directory / (WEIGHTS_NAME + ".tmp")
+    tmp_config = directory / (CONFIG_NAME + ".tmp")
+    save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, str(tmp_weights),
+              metadata={"format": "pt", "schema": config.schema})
+    tmp_config.write_text(config.to_json())
+    os.replace(tmp_weights, directory / WEIGHTS_NAME)
+    os.replace(tmp_config, directory / CONFIG_NAME)
+    return directory
+
+
+def resolve_checkpoint(
+    name: str | os.PathLike, revision: str | None = None, cache_dir: str | None = None,
+    local_files_only: bool = False,
+) -> tuple[Path, Path]:
+    """Paths of (config.json, model.safetensors) for a local directory or a Hub repo id.
+
+    A local directory is used as is; ``owner/name`` that is not a local path is fetched with
+    ``huggingface_hub.hf_hub_download``. Pickle files are refused with CheckpointError.
+    """
+    path = Path(name)
+    if path.is_file():
+        if path.suffix in PICKLE_SUFFIXES:
+            _refuse_pickle(path)
+        raise CheckpointError(f"{path}: expected a checkpoint directory with {CONFIG_NAME} and {WEIGHTS_NAME}, found a file")
+    if path.is_dir():
+        config, weights = path / CONFIG_NAME, path / WEIGHTS_NAME
+        if not weights.exists():
+            pickles = sorted(p.name for p in path.iterdir() if p.suffix in PICKLE_SUFFIXES)
+            if pickles:
+                _refuse_pickle(path / pickles[0])
+            raise CheckpointError(f"{path}: field {WEIGHTS_NAME!r}: expected a safetensors weights file, found none")
+        if not config.exists():
+            raise CheckpointError(f"{path}: field {CONFIG_NAME!r}: expected the model configuration, found none")
+        return config, weights
+    if not _HUB_ID.match(str(name)):
+        raise CheckpointError(f"{name}: expected a checkpoint directory or a Hugging Face Hub id 'owner/name', found neither")
+    return _download(str(name), revision, cache_dir, local_files_only)
+
+
+def _download(repo_id: str, revision: str | None, cache_dir: str | None, local_files_only: bool) -> tuple[Path, Path]:
+    from huggingface_hub import hf_hub_download, list_repo_files
+    from huggingface_hub.errors import EntryNotFoundError
+
+    def fetch(filename: str) -> Path:
+        return Path(hf_hub_download(repo_id, filename, revision=revision, cache_dir=cache_dir,
+                                    local_files_only=local_files_only))
+
+    try:
+        config = fetch(CONFIG_NAME)
+        try:
+            weights = fetch(WEIGHTS_NAME)
+        except EntryNotFoundError:
+            files = list_repo_files(repo_id, revision=revision)
+            pickles = [f for f in files if f.endswith(PICKLE_SUFFIXES)]
+            if pickles:
+                _refuse_pickle(Path(f"hf://{repo_id}/{pickles[0]}"))
+            raise CheckpointError(f"hf://{repo_id}: field {WEIGHTS_NAME!r}: expected a safetensors weights file, found none") from None
+    except CheckpointError:
+        raise
+    except Exception as err:  # network, authentication, missing repo: all reported the same way
+        raise CheckpointError(f"hf://{repo_id}: could not fetch the checkpoint from the Hugging Face Hub ({err})") from err
+    return config, weights
+
+
+def load_state(weights: Path, expected: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Load safetensors weights and check names and shapes against ``expected`` (a state dict)."""
+    _check_not_pickle(weights)
+    try:
+        state = load_file(str(weights))
+    except SafetensorError as err:
+        raise CheckpointError(f"{weights}: expected a safetensors file, could not read it ({err})") from None
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise CheckpointError(
+            f"{weights}: tensors do not match {CONFIG_NAME}: missing {missing}, unexpected {unexpected}"
+        )
+    for key, tensor in expected.items():
+        if tuple(state[key].shape) != tuple(tensor.shape):
+            raise CheckpointError(
+                f"{weights}: tensor {key!r}: expected shape {tuple(tensor.shape)} from {CONFIG_NAME}, "
+                f"found {tuple(state[key].shape)}"
+            )
+    return state

@@ -1,0 +1,122 @@
+"""Pose2CLIP: the MLP from a pose encoding to the CLIP image feature of the pose's renders.
+
+DESIGN section 1: encoding -> Linear 256 -> GELU -> Linear 1024 -> GELU -> Linear 512 (widths
+configurable). The input standardisation (training-set mean and std of the encoding) lives
+in the config and is applied inside ``forward``, so callers pass raw encodings.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from pose2clip.data.canonical import PoseSequence
+from pose2clip.data.encodings import EncodingError, encode_poses
+from pose2clip.model.checkpoint import load_state, resolve_checkpoint, save_checkpoint
+from pose2clip.model.config import Pose2CLIPConfig
+from pose2clip.model.text import ClipTextTower
+
+PoseInput = PoseSequence | Mapping[str, np.ndarray] | np.ndarray | torch.Tensor
+
+
+class Pose2CLIP(nn.Module):
+    """Predict (unnormalised) CLIP image features from pose encodings."""
+
+    def __init__(self, config: Pose2CLIPConfig) -> None:
+        super().__init__()
+        config.validate()
+        self.config = config
+        dim = config.input_dim
+        mean = torch.zeros(dim) if config.input_mean is None else torch.tensor(config.input_mean, dtype=torch.float32)
+        std = torch.ones(dim) if config.input_std is None else torch.tensor(config.input_std, dtype=torch.float32)
+        self.register_buffer("input_mean", mean, persistent=False)
+        self.register_buffer("input_std", std, persistent=False)
+        activation = {"gelu": nn.GELU, "relu": nn.ReLU}[config.activation]
+        layers: list[nn.Module] = []
+        for width in config.hidden:
+            layers += [nn.Linear(dim, width), activation()]
+            dim = width
+        layers.append(nn.Linear(dim, config.output_dim))
+        self.mlp = nn.Sequential(*layers)
+        self._text_tower: ClipTextTower | None = None
+
+    def num_parameters(self) -> int:
+        """The number of trainable parameters."""
+        return sum(p.numel() for p in self.parameters())
+
+    def forward(self, encodings: torch.Tensor) -> torch.Tensor:
+        """Raw predicted features (N, output_dim) of raw encodings (N, input_dim)."""
+        return self.mlp((encodings - self.input_mean) / self.input_std)
+
+    def prepare(self, poses: PoseInput) -> torch.Tensor:
+        """Encodings (N, input_dim) on the model's device from any accepted pose input.
+
+        Accepts canonical poses (a PoseSequence or a mapping of pose arrays, one or many) or
+        already-encoded arrays (numpy or torch, shape (input_dim,) or (N, input_dim)).
+        """
+        device = self.input_mean.device
+        if isinstance(poses, (PoseSequence, Mapping)):
+            return torch.from_numpy(encode_poses(poses, self.config.encoding)).to(device)
+        x = torch.as_tensor(np.asarray(poses, np.float32) if not isinstance(poses, torch.Tensor) else poses)
+        x = x.to(device=device, dtype=torch.float32)
+        if x.ndim == 1:
+            x = x[None]
+        if x.ndim != 2 or x.shape[1] != self.config.input_dim:
+            raise EncodingError(
+                f"poses: expected encodings of shape (N, {self.config.input_dim}) for encoding "
+                f"{self.config.encoding!r}, found shape {tuple(x.shape)}"
+            )
+        return x
+
+    @torch.no_grad()
+    def encode(self, poses: PoseInput, batch_size: int = 1024) -> torch.Tensor:
+        """Unit-normalised predicted CLIP image features (N, output_dim) of poses (see ``prepare``).
+
+        Runs in chunks of ``batch_size`` (1024 keeps the activations in cache: about 10% faster
+        on CPU than one pass over 4096 poses, measured interleaved on the 2-core CI machine).
+        """
+        x = self.prepare(poses)
+        out = [F.normalize(self(x[i : i + batch_size]), dim=-1) for i in range(0, len(x), batch_size)]
+        return torch.cat(out) if out else x.new_zeros((0, self.config.output_dim))
+
+    def text_tower(self) -> ClipTextTower:
+        """The open_clip text tower of the CLIP model this checkpoint was distilled from (cached)."""
+        if self._text_tower is None:
+            self._text_tower = ClipTextTower.load(self.config.clip_model, self.config.clip_pretrained,
+                                                  self.config.clip_random_seed, self.input_mean.device)
+        return self._text_tower
+
+    @torch.no_grad()
+    def similarity(self, poses: PoseInput, texts: Sequence[str] | str,
+                   text_tower: ClipTextTower | None = None) -> torch.Tensor:
+        """Cosine similarity (N poses, T texts) between predicted pose features and text features.
+
+        ``text_tower`` defaults to the open_clip model named in the config (``clip_model``,
+        ``clip_pretrained``).
+        """
+        tower = text_tower or self.text_tower()
+        text = tower.encode(texts).to(self.input_mean.device)
+        if text.shape[1] != self.config.output_dim:
+            raise ValueError(
+                f"text_tower: expected {self.config.output_dim}-D text features to match the pose features, "
+                f"found {text.shape[1]}-D"
+            )
+        return self.encode(poses) @ text.T
+
+    def save_pretrained(self, directory: str | os.PathLike) -> None:
+        """Write ``config.json`` and ``model.safetensors`` into ``directory``."""
+        save_checkpoint(directory, self.config, self.state_dict())
+
+    @classmethod
+    def from_pretrained(cls, name: str | os.PathLike, revision: str | None = None, cache_dir: str | None = None,
+                        local_files_only: bool = False, device: str | torch.device = "cpu") -> "Pose2CLIP":
+        """Load a checkpoint directory or Hugging Face Hub repo id (safetensors only; pickle refused)."""
+        config_path, weights_path = resolve_checkpoint(name, revision, cache_dir, local_files_only)
+        model = cls(Pose2CLIPConfig.load(config_path))
+        model.load_state_dict(load_state(weights_path, model.state_dict()))
+        return model.to(device).eval()

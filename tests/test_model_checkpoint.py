@@ -1,0 +1,98 @@
+"""Pose2CLIP checkpoints (safetensors + JSON), encode inputs and bad input."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pose2clip.data.encodings import EncodingError, encode_poses
+from pose2clip.data.generator import random_poses
+from pose2clip.model.config import CheckpointError, Pose2CLIPConfig
+from pose2clip.model.network import Pose2CLIP
+
+torch.set_num_threads(1)
+
+
+def make_model(encoding="smpl24_euler_height", seed=0, **kw):
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    dim = Pose2CLIPConfig(encoding=encoding).input_dim
+    config = Pose2CLIPConfig(encoding=encoding, input_mean=rng.normal(size=dim).astype(np.float32).tolist(),
+                             input_std=rng.uniform(0.1, 2, dim).astype(np.float32).tolist(), **kw)
+    return Pose2CLIP(config)
+
+
+def test_parameter_count_of_the_design_widths():
+    model = Pose2CLIP(Pose2CLIPConfig())
+    assert model.num_parameters() == (73 * 256 + 256) + (256 * 1024 + 1024) + (1024 * 512 + 512)
+
+
+def test_round_trip_is_bitwise(tmp_path):
+    model = make_model(hidden=[64, 128], activation="relu", clip_pretrained="laion2b_s34b_b79k")
+    model.save_pretrained(tmp_path / "ckpt")
+    assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == ["config.json", "model.safetensors"]
+    loaded = Pose2CLIP.from_pretrained(tmp_path / "ckpt")
+    assert loaded.config == model.config
+    for (k, a), (k2, b) in zip(model.state_dict().items(), loaded.state_dict().items()):
+        assert k == k2 and torch.equal(a, b)
+    assert torch.equal(loaded.input_mean, model.input_mean) and torch.equal(loaded.input_std, model.input_std)
+    x = torch.randn(16, 73)
+    assert torch.equal(model.eval()(x), loaded(x))
+
+
+def test_pickle_files_are_refused(tmp_path):
+    model = make_model()
+    bad = tmp_path / "pickled"
+    bad.mkdir()
+    torch.save(model.state_dict(), bad / "pytorch_model.bin")
+    (bad / "config.json").write_text(model.config.to_json())
+    with pytest.raises(CheckpointError, match="pytorch_model.bin.*refusing to load a pickle"):
+        Pose2CLIP.from_pretrained(bad)
+    with pytest.raises(CheckpointError, match="refusing to load a pickle"):
+        Pose2CLIP.from_pretrained(bad / "pytorch_model.bin")
+    (bad / "pytorch_model.bin").rename(bad / "model.safetensors")  # a pickle under the safetensors name
+    with pytest.raises(CheckpointError, match="model.safetensors.*refusing to load a pickle"):
+        Pose2CLIP.from_pretrained(bad)
+
+
+def test_config_that_does_not_match_the_weights(tmp_path):
+    make_model().save_pretrained(tmp_path)
+    config = json.loads((tmp_path / "config.json").read_text())
+    json.dump(config | {"hidden": [128, 1024]}, open(tmp_path / "config.json", "w"))
+    with pytest.raises(CheckpointError, match=r"model.safetensors: tensor 'mlp.0.weight': expected shape \(128, 73\).*\(256, 73\)"):
+        Pose2CLIP.from_pretrained(tmp_path)
+    json.dump(config | {"encoding": "amp15_euler"}, open(tmp_path / "config.json", "w"))
+    with pytest.raises(CheckpointError, match="config.json: field 'input_mean': expected 45 values"):
+        Pose2CLIP.from_pretrained(tmp_path)
+    json.dump(config | {"encoding": "smpl_xyz"}, open(tmp_path / "config.json", "w"))
+    with pytest.raises(CheckpointError, match="config.json: field 'encoding'.*unknown pose encoding 'smpl_xyz'"):
+        Pose2CLIP.from_pretrained(tmp_path)
+    json.dump(config | {"widths": [1]}, open(tmp_path / "config.json", "w"))
+    with pytest.raises(CheckpointError, match=r"fields \['widths'\]"):
+        Pose2CLIP.from_pretrained(tmp_path)
+
+
+def test_missing_checkpoints_and_hub_ids(tmp_path):
+    with pytest.raises(CheckpointError, match="model.safetensors.*found none"):
+        Pose2CLIP.from_pretrained(tmp_path)
+    with pytest.raises(CheckpointError, match="expected a checkpoint directory or a Hugging Face Hub id"):
+        Pose2CLIP.from_pretrained(tmp_path / "no" / "such" / "dir")
+    with pytest.raises(CheckpointError, match="hf://someone/pose2clip-test: could not fetch"):
+        Pose2CLIP.from_pretrained("someone/pose2clip-test", cache_dir=str(tmp_path), local_files_only=True)
+
+
+def test_encode_accepts_poses_and_encodings_numpy_or_torch():
+    model = make_model().eval()
+    poses = random_poses(6, seed=1)
+    x = encode_poses(poses, "smpl24_euler_height")
+    from_poses = model.encode(poses)
+    assert from_poses.shape == (6, 512)
+    assert torch.allclose(from_poses.norm(dim=1), torch.ones(6), atol=1e-5)
+    assert torch.equal(model.encode(x), from_poses)
+    assert torch.equal(model.encode(torch.from_numpy(x)), from_poses)
+    assert torch.allclose(model.encode(x[2]), from_poses[2:3], atol=1e-6)  # batch of one: other BLAS path
+    one = {"root_orient": poses.root_orient[2], "body_pose": poses.body_pose[2], "transl": poses.transl[2]}
+    assert torch.allclose(model.encode(one), from_poses[2:3], atol=1e-5)
+    with pytest.raises(EncodingError, match=r"\(N, 73\) for encoding 'smpl24_euler_height', found shape \(6, 45\)"):
+        model.encode(np.zeros((6, 45)))
