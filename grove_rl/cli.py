@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from grove_rl.gl import prepare_gl
+from pose2clip.gl import prepare_gl
 
 REWARDS = ("expert",)
 

@@ -8,6 +8,10 @@ import sys
 
 # Modules that define `register(subparsers)`; each adds its subcommands with a `func`.
 SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "pose2clip.data.cli",
+    "pose2clip.render.cli",
+    "pose2clip.model.cli",
+    "pose2clip.demo",
 )
 
 

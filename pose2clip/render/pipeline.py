@@ -1,0 +1,334 @@
+"""Render-and-encode pipeline: a pose store in, feature shards and their index out (DESIGN section 3).
+
+Plan: the first ``limit`` rows of the store are cut into shards of ``shard_size`` consecutive
+rows; poses refused by ``check_poses`` are left out of their shard and listed in
+``refused.json``. Shard ``i`` always holds the same rows, so a rerun of the same command
+skips the shards that the index lists with a matching checksum and redoes the rest; the
+result equals an uninterrupted run. Settings that change the features (CLIP model and
+weights, body, renderer, rig, pose store, plan) are stored in the index; a rerun with other
+settings into the same directory is refused.
+
+Backends: ``local`` renders in worker processes (one thread each) that feed the CLIP encoder
+in this process, chunk by chunk, so rendering and encoding overlap; ``ray`` runs whole shards
+on Ray actors that each hold a renderer and an encoder. Either way this process writes the
+shards and the index, so nothing but it needs the output disk.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections import deque
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from pose2clip import __version__
+from pose2clip.data.canonical import POSE_FIELDS
+from pose2clip.data.shards import file_sha256, read_index, shard_name, write_index, write_shard
+from pose2clip.data.store import PoseStore
+from pose2clip.render.pose_checks import Refusal, check_poses
+from pose2clip.render.views import RenderSpec, init_worker, render_in_worker, render_provenance
+
+BACKENDS = ("local", "ray")
+REFUSED_NAME = "refused.json"
+_CHECK_BLOCK = 65536
+
+
+class RenderError(RuntimeError):
+    """A render run that cannot go on; the finished shards stay intact."""
+
+
+@dataclass
+class ClipOptions:
+    """Which CLIP image encoder to use (see ``ClipImageEncoder``)."""
+
+    model: str = "ViT-B-32"
+    pretrained: str = "laion2b_s34b_b79k"
+    weights: str | None = None
+    device: str | None = None
+    autocast: str = "none"
+    batch_size: int = 64
+    seed: int = 0
+
+    def build(self):
+        """The encoder these options describe."""
+        from pose2clip.render.clip_encoder import ClipImageEncoder
+
+        return ClipImageEncoder(self.model, self.pretrained, self.weights, self.device, self.autocast, self.batch_size, self.seed)
+
+
+@dataclass
+class RenderOptions:
+    """Options of ``render_pose_store``; the CLI flags map one to one onto these fields."""
+
+    render: RenderSpec = field(default_factory=RenderSpec)
+    clip: ClipOptions = field(default_factory=ClipOptions)
+    workers: int = 1  # render processes (0: render in this process)
+    shard_size: int = 1000  # poses per shard
+    limit: int | None = None  # render only the first `limit` rows of the store
+    chunk_size: int = 8  # poses per render task; the encoder batches one chunk's views at a time
+    backend: str = "local"
+    ray_address: str | None = None  # None: start a local Ray cluster
+    save_images: str | None = None  # folder for one PNG contact sheet per pose
+    progress: bool = True
+
+
+@dataclass
+class ShardPlan:
+    """Which store rows go to which shard, and which rows were refused."""
+
+    shards: list[np.ndarray]
+    refusals: list[Refusal]
+    rows_considered: int
+
+
+def plan_shards(store: PoseStore, limit: int | None, shard_size: int) -> ShardPlan:
+    """Cut the first ``limit`` rows of the store into shards, leaving out refused poses."""
+    if shard_size < 1:
+        raise ValueError(f"shard size must be at least 1, got {shard_size}")
+    total = len(store) if limit is None else min(int(limit), len(store))
+    refusals: list[Refusal] = []
+    for start in range(0, total, _CHECK_BLOCK):
+        rows = np.arange(start, min(start + _CHECK_BLOCK, total))
+        refusals += check_poses(store.read(slice(rows[0], rows[-1] + 1)), rows)
+    refused = np.array([r.pose_row for r in refusals], np.int64)
+    shards = []
+    for start in range(0, total, shard_size):
+        rows = np.arange(start, min(start + shard_size, total))
+        shards.append(rows[~np.isin(rows, refused)])
+    return ShardPlan(shards, refusals, total)
+
+
+def shard_rows(store: PoseStore, rows: np.ndarray) -> dict[str, np.ndarray]:
+    """The shard row fields (pose, provenance, strings) of these store rows."""
+    data = store.read(rows) if len(rows) else {k: v[:0] for k, v in store.read(slice(0, 0)).items()}
+    seq = data["sequence_id"]
+    out = {name: data[name] for name in (*POSE_FIELDS, "root_height", "sequence_id", "frame")}
+    out["pose_row"] = np.asarray(rows, np.int64)
+    out["sequence"] = np.asarray(store.sequence_names, dtype=object)[seq]
+    out["source"] = np.asarray(store.sequence_sources, dtype=object)[seq]
+    out["split"] = np.asarray(store.sequence_splits, dtype=object)[seq]
+    return out
+
+
+def chunks(n: int, size: int) -> list[slice]:
+    """Consecutive slices of at most ``size`` covering range(n)."""
+    return [slice(s, min(s + size, n)) for s in range(0, n, size)]
+
+
+def encode_views(encoder, images: np.ndarray) -> np.ndarray:
+    """Features (N, V, D) of images (N, V, H, W, 3)."""
+    n, v = images.shape[:2]
+    return encoder.encode(images.reshape(n * v, *images.shape[2:])).reshape(n, v, -1)
+
+
+def render_pose_store(poses_path: str | os.PathLike, out_dir: str | os.PathLike, options: RenderOptions | None = None) -> dict:
+    """Render and encode a pose store into feature shards; resume where a previous run stopped.
+
+    Returns a summary: shards planned/written/skipped, rows written, refused poses, seconds
+    and poses per second of this run. With the local backend on CPU this sets the calling
+    process's torch threads to the CPU count minus the render workers.
+    """
+    options = options or RenderOptions()
+    if options.backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {options.backend!r}")
+    if options.workers < 0 or options.chunk_size < 1:
+        raise ValueError(f"workers must be >= 0 and chunk size >= 1, got {options.workers} and {options.chunk_size}")
+    if options.backend == "local":
+        _set_encoder_threads(options)
+    out_dir = Path(out_dir)
+    started = time.perf_counter()
+    with PoseStore(poses_path) as store:
+        plan = plan_shards(store, options.limit, options.shard_size)
+        attrs = _attrs(poses_path, store, options)
+        index = _open_index(out_dir, attrs, plan)
+        _write_json(out_dir / REFUSED_NAME, _refusal_report(store, plan.refusals))
+        finished = _finished_shards(out_dir, index)
+        pending = [i for i in range(len(plan.shards)) if i not in finished]
+        todo_rows = sum(len(plan.shards[i]) for i in pending)
+        producer = _local_shards if options.backend == "local" else _ray_shards
+        bar = _progress(todo_rows, options.progress)
+        written = 0
+        try:
+            for i, features in producer(store, plan, pending, options, bar):
+                try:
+                    entry = write_shard(out_dir, i, shard_rows(store, plan.shards[i]), features, attrs)
+                except OSError as exc:
+                    raise RenderError(
+                        f"writing shard {out_dir / shard_name(i)} failed ({exc}); the {len(index['shards'])} "
+                        "finished shards are intact; free space and rerun the same command to resume"
+                    ) from exc
+                index["shards"] = [e for e in index["shards"] if e["file"] != entry["file"]] + [entry]
+                write_index(out_dir, index)
+                written += entry["rows"]
+        finally:
+            bar.close()
+    seconds = time.perf_counter() - started
+    return {
+        "out_dir": str(out_dir),
+        "shards_planned": len(plan.shards),
+        "shards_written": len(pending),
+        "shards_skipped": len(finished),
+        "rows_written": written,
+        "rows_planned": sum(len(s) for s in plan.shards),
+        "refused": len(plan.refusals),
+        "seconds": seconds,
+        "poses_per_s": written / seconds if seconds > 0 else 0.0,
+    }
+
+
+def _attrs(poses_path, store: PoseStore, options: RenderOptions) -> dict:
+    """Everything that determines the features, stored in every shard and in the index."""
+    encoder_info = _encoder(options.clip).provenance()
+    return {
+        "package_version": __version__,
+        "pose_store": Path(poses_path).name,
+        "pose_store_sha256": file_sha256(poses_path),
+        "pose_store_rows": len(store),
+        "shard_size": options.shard_size,
+        "limit": -1 if options.limit is None else int(options.limit),
+        "chunk_size": options.chunk_size,
+        "views": 5,
+        **render_provenance(options.render),
+        **encoder_info,
+    }
+
+
+_ENCODERS: dict[str, object] = {}
+
+
+def _encoder(clip: ClipOptions):
+    """The encoder for these options, built once per process."""
+    key = json.dumps(asdict(clip), sort_keys=True)
+    if key not in _ENCODERS:
+        _ENCODERS.clear()
+        _ENCODERS[key] = clip.build()
+    return _ENCODERS[key]
+
+
+def _set_encoder_threads(options: RenderOptions) -> None:
+    """Leave one core per render worker; the encoder in this process gets the rest."""
+    import torch
+
+    torch.set_num_threads(max(1, (os.cpu_count() or 1) - options.workers))
+
+
+def _open_index(out_dir: Path, attrs: dict, plan: ShardPlan) -> dict:
+    """The output directory's index, checked against this run's settings (or a new one)."""
+    index = read_index(out_dir)
+    plan_info = {"shards": len(plan.shards), "rows": sum(len(s) for s in plan.shards), "refused": len(plan.refusals)}
+    normal = json.loads(json.dumps(attrs))
+    if index["shards"]:
+        old = index.get("attrs", {})
+        changed = sorted(k for k in set(old) | set(normal) if old.get(k) != normal.get(k))
+        if changed or index.get("plan") != plan_info:
+            raise RenderError(
+                f"{out_dir / 'index.json'}: the finished shards were made with other settings "
+                f"(differing: {changed or ['plan']}); use a new output directory or the same settings"
+            )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return dict(index, attrs=normal, plan=plan_info)
+
+
+def _finished_shards(out_dir: Path, index: dict) -> set[int]:
+    """Shard numbers the index lists whose files exist with the recorded checksum."""
+    kept = [e for e in index["shards"] if (out_dir / e["file"]).is_file() and file_sha256(out_dir / e["file"]) == e["sha256"]]
+    index["shards"] = kept
+    return {int(Path(e["file"]).stem.split("-")[1]) for e in kept}
+
+
+def _refusal_report(store: PoseStore, refusals: list[Refusal]) -> list[dict]:
+    """Refusals with the sequence name and source frame of each refused pose."""
+    rows = np.array([r.pose_row for r in refusals], np.int64)
+    frames = store.read(rows)["frame"] if len(rows) else []
+    return [
+        asdict(r) | {"sequence": store.sequence_names[store.sequence_id[r.pose_row]], "frame": int(f)}
+        for r, f in zip(refusals, frames, strict=True)
+    ]
+
+
+def _write_json(path: Path, value) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(value, indent=1))
+    os.replace(tmp, path)
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="pose", desc="render+encode", disable=not enabled, file=sys.stderr, smoothing=0.1)
+
+
+def _local_shards(store, plan, pending, options: RenderOptions, bar) -> Iterator[tuple[int, np.ndarray]]:
+    """(shard number, features) of pending shards, rendered by local worker processes."""
+    from pose2clip.render.contact_sheet import save_contact_sheets
+
+    encoder = _encoder(options.clip)
+    tasks = [(i, part) for i in pending for part in chunks(len(plan.shards[i]), options.chunk_size)]
+    feats: dict[int, list[np.ndarray]] = {}
+    left = {i: len(chunks(len(plan.shards[i]), options.chunk_size)) for i in pending}
+    for i in pending:
+        if left[i] == 0:
+            yield i, np.zeros((0, 5, encoder.dim), np.float32)
+    for (i, part), images in zip(tasks, _render_stream(store, plan, tasks, options), strict=True):
+        feats.setdefault(i, []).append(encode_views(encoder, images))
+        if options.save_images:
+            save_contact_sheets(options.save_images, plan.shards[i][part], images)
+        bar.update(len(images))
+        left[i] -= 1
+        if left[i] == 0:
+            yield i, np.concatenate(feats.pop(i))
+
+
+def _render_stream(store, plan, tasks, options: RenderOptions) -> Iterator[np.ndarray]:
+    """Images of each task in order; worker processes render a bounded number of tasks ahead."""
+
+    def poses(task):
+        i, part = task
+        rows = plan.shards[i][part]
+        data = store.read(rows)
+        return {k: data[k] for k in POSE_FIELDS}
+
+    if options.workers == 0:
+        init_worker(options.render)
+        for task in tasks:
+            yield render_in_worker(poses(task))
+        return
+    pool = ProcessPoolExecutor(
+        options.workers, mp_context=get_context("spawn"), initializer=init_worker, initargs=(options.render,)
+    )
+    in_flight: deque = deque()
+    todo = iter(tasks)
+    try:
+        while True:
+            while len(in_flight) < 2 * options.workers:
+                task = next(todo, None)
+                if task is None:
+                    break
+                in_flight.append(pool.submit(render_in_worker, poses(task)))
+            if not in_flight:
+                return
+            try:
+                yield in_flight.popleft().result()
+            except BrokenProcessPool as exc:
+                raise RenderError(
+                    "a render worker process died (killed, or out of memory); the finished shards are intact; "
+                    "rerun the same command to resume"
+                ) from exc
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _ray_shards(store, plan, pending, options: RenderOptions, bar) -> Iterator[tuple[int, np.ndarray]]:
+    """(shard number, features) of pending shards, made by Ray actors."""
+    from pose2clip.render.ray_backend import ray_shards
+
+    yield from ray_shards(store, plan, pending, options, bar)

@@ -1,0 +1,11 @@
+"""Test-session set-up shared by every test module."""
+
+import os
+
+from pose2clip.gl import prepare_gl
+
+# Headless rendering everywhere (as `make test` selects), chosen before any test module
+# imports mujoco or OpenGL; triton loads first (see pose2clip.gl) whatever order the test
+# modules import mujoco, pyrender and torch in.
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+prepare_gl(default_backend="osmesa")
