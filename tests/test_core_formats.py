@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pose2clip.data.canonical import PoseSequence, canonicalize, surface_min_height
+from pose2clip.data.canonical import PoseSequence, canonicalize, root_height, surface_min_height
 from pose2clip.data.errors import PoseDataError
 from pose2clip.data.posefile import load_pose_file, save_pose_file
 from pose2clip.data.shards import read_index, write_index, write_shard
 from pose2clip.data.skeleton import forward_kinematics, joint_index
-from pose2clip.data.store import PoseStore, write_pose_store
+from pose2clip.data.store import PoseStore, PoseStoreWriter, write_pose_store
 
 
 def random_sequence(n=40, seed=0, name="seq"):
@@ -109,3 +109,48 @@ def test_shard_write_and_index(tmp_path):
     with h5py.File(tmp_path / entry["file"], "r") as f:
         assert np.allclose(f["features_mean"][...], feats.mean(1))
         assert json.loads(f.attrs["views"]) == [0, 45]
+
+
+def _store_contents(path):
+    """Every dataset (as an array) and root attribute of a pose store, by HDF5 path."""
+    contents = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: contents.__setitem__(name, obj[...]) if isinstance(obj, h5py.Dataset) else None)
+        contents |= {f"@{k}": v for k, v in f.attrs.items()}
+    return contents
+
+
+def test_pose_store_writer_appends_what_write_pose_store_writes(tmp_path):
+    seqs = [random_sequence(n, seed, f"s{seed}") for seed, n in enumerate((30, 1, 12, 9))]
+    splits = ["train", "val", "train", "val"]
+    whole = write_pose_store(tmp_path / "whole.h5", seqs, splits, {"note": 1})
+    with PoseStoreWriter(tmp_path / "streamed.h5", buffer_rows=7) as writer:  # flushes mid-sequence runs
+        for seq, split in zip(seqs, splits):
+            writer.append(seq, split)
+        writer.report = {"note": 1}
+    assert writer.close() is None and not (tmp_path / "streamed.h5.tmp").exists()
+    a, b = _store_contents(whole), _store_contents(tmp_path / "streamed.h5")
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    assert np.array_equal(b["poses/body_pose"], np.concatenate([s.body_pose for s in seqs]))
+    assert np.array_equal(b["poses/sequence_id"], np.repeat(np.arange(4), [30, 1, 12, 9]))
+    assert np.array_equal(b["poses/frame"], np.concatenate([s.frame for s in seqs]))
+    assert np.allclose(b["poses/root_height"], root_height(np.concatenate([s.transl for s in seqs])))
+    assert b["poses/sequence_id"].dtype == np.int32 and b["poses/frame"].dtype == np.int64
+    with PoseStore(tmp_path / "streamed.h5") as store:
+        assert store.sequence_splits == splits and store.report == {"note": 1} and len(store) == 52
+
+
+def test_pose_store_writer_leaves_nothing_on_error_and_keeps_an_old_store(tmp_path):
+    old = write_pose_store(tmp_path / "p.h5", [random_sequence(5, 1, "old")], ["train"])
+    before = old.read_bytes()
+    with pytest.raises(RuntimeError, match="boom"):
+        with PoseStoreWriter(old, buffer_rows=2) as writer:
+            writer.append(random_sequence(9, 2, "new"), "val")  # some rows reach the temporary file
+            assert writer.tmp.exists()
+            raise RuntimeError("boom")
+    assert old.read_bytes() == before and not writer.tmp.exists()
+    with pytest.raises(ValueError, match="split must be one of"):
+        write_pose_store(tmp_path / "fresh.h5", [random_sequence(5, 1, "a")], ["test"])
+    with pytest.raises(ValueError, match="differs from the 2 split names"):
+        write_pose_store(tmp_path / "fresh.h5", [random_sequence(5, 1, "a")], ["train", "val"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.h5"]

@@ -1,14 +1,18 @@
 """Scanning and building pose stores from manifests over real-format files, bad ones included."""
 
 import json
+import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pose2clip import cli
-from pose2clip.data import build, sources
+from pose2clip.data import sources
+from pose2clip.data import store as store_module
 from pose2clip.data.build import build_pose_store, scan_manifest
+from pose2clip.data.canonical import PoseSequence
 from pose2clip.data.generator import random_motion, write_amass_npz, write_amass_shape, write_motionx_npy
 from pose2clip.data.posefile import save_pose_file
 from pose2clip.data.store import PoseStore
@@ -154,10 +158,10 @@ def test_a_crashed_build_resumes_from_its_parts(fixture_root, built, monkeypatch
     def crash(*args, **kwargs):
         raise KeyboardInterrupt("killed while writing")
 
-    monkeypatch.setattr(build, "write_pose_store", crash)
+    monkeypatch.setattr(store_module, "_write_table", crash)  # the last step of writing, after every file
     with pytest.raises(KeyboardInterrupt):
         build_pose_store(fixture_root / "m.toml", None, out, workers=1)
-    assert not out.exists()
+    assert not out.exists() and not out.with_name("poses.h5.tmp").exists()
     parts = out.with_name("poses.h5.parts")
     assert len(list(parts.glob("*.json"))) == 2 + 1 + 10 + 1  # good + empty files; bad ones are retried
     monkeypatch.undo()
@@ -181,6 +185,7 @@ def test_nothing_loadable_writes_nothing_and_keeps_an_old_store(tmp_path, built)
     assert not report["written"] and report["frames"] == 0
     assert [b["file"] for b in report["bad_files"]] == ["AMASS/x_poses.npz"]
     assert out.read_bytes() == before
+    assert not out.with_name("poses.h5.tmp").exists()
 
 
 def test_cli_scan_and_build(fixture_root, tmp_path, capsys):
@@ -230,4 +235,34 @@ def test_a_dying_worker_stops_the_build_instead_of_hanging(fixture_root, tmp_pat
     out = tmp_path / "poses.h5"
     with pytest.raises(RuntimeError, match="worker process died"):
         build_pose_store(fixture_root / "m.toml", None, out, workers=2)
-    assert not out.exists()
+    assert not out.exists() and not out.with_name("poses.h5.tmp").exists()
+
+
+def _build_peak_bytes(base: Path, files: int, motion: PoseSequence) -> tuple[int, dict]:
+    """Peak of Python-tracked memory (numpy arrays included) during a serial build of ``files`` copies of a motion."""
+    for i in range(files):
+        save_pose_file(base / f"data{files}/poses/{i:02d}.npz", [motion])
+    (base / f"m{files}.toml").write_text(
+        f'schema = "pose2clip.manifest/1"\nroot = "data{files}"\n[split]\nval_fraction = 0.5\nseed = 0\n'
+        '[sources.poses]\nkind = "canonical"\nfiles = ["poses/*.npz"]\n'
+    )
+    tracemalloc.start()
+    try:
+        report = build_pose_store(base / f"m{files}.toml", None, base / f"out{files}.h5", workers=1, resume=False)
+        return tracemalloc.get_traced_memory()[1], report
+    finally:
+        tracemalloc.stop()
+
+
+def test_build_peak_memory_does_not_grow_with_the_number_of_frames(tmp_path):
+    # Files longer than the writer's buffer, so 2 files already fill it: what is left to grow
+    # with 4x the frames is only what a build would keep of earlier files (about 4x before).
+    frames = store_module.BUFFER_ROWS + 1000
+    short = random_motion(500, 7, 30.0)
+    motion = replace(short.take(np.arange(frames) % len(short)), frame=np.arange(frames), sequence="motion")
+    few, few_report = _build_peak_bytes(tmp_path, 2, motion)
+    many, many_report = _build_peak_bytes(tmp_path, 8, motion)
+    assert (few_report["frames"], many_report["frames"]) == (2 * frames, 8 * frames)
+    assert many < 1.5 * few, (few, many)
+    with PoseStore(tmp_path / "out8.h5") as store:
+        assert len(store) == 8 * frames and np.array_equal(store.read(slice(frames, 2 * frames))["frame"], motion.frame)

@@ -7,9 +7,11 @@ that matched nothing and the files that could not be read.
 ``build_pose_store`` loads every file into canonical poses, keeps one frame in ``rate``
 (before canonicalising, for loaders that take a ``step``), de-duplicates, names each sequence
 by its file's path under the data root, optionally cuts sequences into segments, splits them
-by sequence and writes the pose store with its build report (``store.write_pose_store``,
-atomic). A bad file is listed in the report with its error and the build goes on with the
-others. Files are loaded in parallel worker processes.
+by sequence and appends them to the pose store as each file's result arrives, in the planned
+file order (``store.PoseStoreWriter``, atomic), so the main process holds a few files' poses
+at a time, not the whole store; the build report is saved with the store. A bad file is
+listed in the report with its error and the build goes on with the others. Files are loaded
+in parallel worker processes.
 
 Resuming: each finished file's poses are kept in ``OUT.parts/`` (canonical pose files, keyed
 by the file's path, size, modification time and the source's settings); a build that was
@@ -21,12 +23,14 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import itertools
 import json
 import math
 import multiprocessing
 import os
 import shutil
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -44,8 +48,8 @@ from pose2clip.data.manifest import Manifest, SplitRule, find_source_files, load
 from pose2clip.data.motionx import read_motionx
 from pose2clip.data.posefile import load_pose_file, save_pose_file
 from pose2clip.data.sources import get_loader
-from pose2clip.data.split import assign_splits, segment
-from pose2clip.data.store import write_pose_store
+from pose2clip.data.split import segment, split_of
+from pose2clip.data.store import SPLITS, PoseStoreWriter
 
 SCAN_SCHEMA = "pose2clip.scan-report/1"
 BUILD_SCHEMA = "pose2clip.build-report/1"
@@ -176,7 +180,11 @@ def _build_file(job: tuple[FileTask, Path | None]) -> tuple[dict, list[PoseSeque
 
 
 def _run(func: Callable, jobs: list, workers: int | None, progress: bool, what: str) -> Iterator:
-    """Results of ``func`` over ``jobs`` in order, in worker processes when that pays."""
+    """Results of ``func`` over ``jobs`` in order, in worker processes when that pays.
+
+    At most ``2 * workers`` jobs are in flight, so finished results waiting for an earlier,
+    slower one are few, whatever the number of jobs.
+    """
     workers = min(workers or os.cpu_count() or 1, len(jobs))
     bar = tqdm(total=len(jobs), unit="file", desc=what, disable=not progress)
     try:
@@ -188,7 +196,7 @@ def _run(func: Callable, jobs: list, workers: int | None, progress: bool, what: 
             context = multiprocessing.get_context("fork")
             with ProcessPoolExecutor(workers, mp_context=context) as pool:
                 try:
-                    for result in pool.map(func, jobs):
+                    for result in _in_order(pool, func, jobs, 2 * workers):
                         yield result
                         bar.update()
                 except BrokenProcessPool as exc:
@@ -198,6 +206,21 @@ def _run(func: Callable, jobs: list, workers: int | None, progress: bool, what: 
                     ) from exc
     finally:
         bar.close()
+
+
+def _in_order(pool: ProcessPoolExecutor, func: Callable, jobs: list, window: int) -> Iterator:
+    """Results of ``func`` over ``jobs`` in job order, with at most ``window`` submitted and not yet yielded."""
+    todo = iter(jobs)
+    pending = deque(pool.submit(func, job) for job in itertools.islice(todo, window))
+    try:
+        while pending:
+            result = pending.popleft().result()
+            for job in itertools.islice(todo, 1):
+                pending.append(pool.submit(func, job))
+            yield result
+    finally:
+        for future in pending:
+            future.cancel()
 
 
 def _source_summary(manifest: Manifest, entries: Iterable[dict], unmatched: dict[str, list[str]],
@@ -287,41 +310,52 @@ def build_pose_store(
     cache = out.with_name(out.name + ".parts") if resume else None
     if cache:
         cache.mkdir(parents=True, exist_ok=True)
-    entries, sequences = [], []
-    for entry, seqs in _run(_build_file, [(t, cache) for t in tasks], workers, progress, "build"):
-        entries.append(entry)
-        sequences += seqs
-    rule = manifest.split
-    pieces = [piece for s in sequences for piece in segment(s, rule.segment_seconds)]
-    splits = assign_splits(pieces, rule.val_fraction, rule.seed)
-    report = {
-        "schema": BUILD_SCHEMA,
-        "manifest": manifest.name,
-        "manifest_file": str(manifest.path),
-        "root": str(data_root),
-        "package_version": __version__,
-        "sources": _source_summary(manifest, entries, unmatched, ("frames_at_rate", "duplicates_removed", "frames")),
-        "bad_files": [e for e in entries if e["status"] == "bad"],
-        "files_from_resume_cache": sum(bool(e.get("cached")) for e in entries),
-        "split": _split_summary(pieces, splits, rule),
-        "sequences": len(pieces),
-        "frames": sum(len(p) for p in pieces),
-        "load_seconds": round(time.perf_counter() - start, 3),
-        "written": False,
-        "output": str(out),
-    }
-    if report["frames"] == 0:
-        return report
-    report["written"] = True
-    write_pose_store(out, pieces, splits, report)
+    entries, pieces = [], []
+    with PoseStoreWriter(out) as writer:
+        for entry, seqs in _run(_build_file, [(t, cache) for t in tasks], workers, progress, "build"):
+            entries.append(entry)
+            pieces += _write_pieces(writer, seqs, manifest.split)
+        report = {
+            "schema": BUILD_SCHEMA,
+            "manifest": manifest.name,
+            "manifest_file": str(manifest.path),
+            "root": str(data_root),
+            "package_version": __version__,
+            "sources": _source_summary(manifest, entries, unmatched, ("frames_at_rate", "duplicates_removed", "frames")),
+            "bad_files": [e for e in entries if e["status"] == "bad"],
+            "files_from_resume_cache": sum(bool(e.get("cached")) for e in entries),
+            "split": _split_summary(pieces, manifest.split),
+            "sequences": len(pieces),
+            "frames": sum(frames for _, frames in pieces),
+            "load_seconds": round(time.perf_counter() - start, 3),
+            "written": False,
+            "output": str(out),
+        }
+        if report["frames"] == 0:
+            writer.discard()
+            return report
+        report["written"] = True
+        writer.report = report
     if cache:
         shutil.rmtree(cache, ignore_errors=True)
     return report
 
 
-def _split_summary(pieces: list[PoseSequence], splits: list[str], rule: SplitRule) -> dict:
+def _write_pieces(writer: PoseStoreWriter, seqs: list[PoseSequence], rule: SplitRule) -> list[tuple[str, int]]:
+    """Cut one file's sequences into pieces, split them by name and append them; return (split, frames) of each."""
+    written = []
+    for seq in seqs:
+        for piece in segment(seq, rule.segment_seconds):
+            split = split_of(piece.sequence, rule.val_fraction, rule.seed)
+            writer.append(piece, split)
+            written.append((split, len(piece)))
+    return written
+
+
+def _split_summary(pieces: list[tuple[str, int]], rule: SplitRule) -> dict:
+    """The split rule and, per split, the sequences and frames (from each piece's split and frame count)."""
     summary = {"val_fraction": rule.val_fraction, "seed": rule.seed, "segment_seconds": rule.segment_seconds}
-    for name in ("train", "val"):
-        chosen = [p for p, s in zip(pieces, splits) if s == name]
-        summary[name] = {"sequences": len(chosen), "frames": sum(len(p) for p in chosen)}
+    for name in SPLITS:
+        chosen = [frames for split, frames in pieces if split == name]
+        summary[name] = {"sequences": len(chosen), "frames": sum(chosen)}
     return summary
