@@ -3,10 +3,11 @@
 One run prints, each next to the naive way measured in the same run:
 
 - ``inference``: poses/s of ``Pose2CLIP.encode`` (DESIGN widths) at batch 1, 64 and 4096 on
-  CPU, from pre-encoded inputs and from canonical poses (encoding included), against one
-  plain forward pass over all 4096 (no chunking), and against rendering five
-  224x224 views of the mannequin with the project's renderer (pyrender/OSMesa) and encoding
-  them with open_clip ViT-B-32 (random weights: the same compute as trained ones);
+  CPU, from pre-encoded inputs and from canonical poses (the torch encoding included; the
+  encoding alone too), against one plain forward pass over all 4096 (no chunking), and
+  against rendering five 224x224 views of the mannequin with the project's renderer
+  (pyrender/OSMesa) and encoding them with open_clip ViT-B-32 (random weights: the same
+  compute as trained ones);
 - ``training``: samples/s of a training step (batch 512: forward, MSE, backward, Adam) and of
   the data loader alone (targets in memory; streamed from the HDF5 shards), against a naive
   loader that fetches item by item and collates;
@@ -18,6 +19,7 @@ One run prints, each next to the naive way measured in the same run:
   tumbling motion (lying / upside down, where Euler angles wrap), two seeds; held-out cosine.
 
     .venv/bin/python benchmarks/bench_model.py [--kmeans-points 1700000] [--threads 1]
+    .venv/bin/python benchmarks/bench_model.py --skip render training kmeans encodings  # inference only
 """
 
 from __future__ import annotations
@@ -55,20 +57,25 @@ def rate(fn, items: int, min_seconds: float = 1.0, warmup: int = 2) -> float:
 
 
 def bench_inference() -> dict:
-    from pose2clip.data.encodings import encode_poses
+    """Poses/s of ``Pose2CLIP.encode`` at batch 1, 64 and 4096: from pre-encoded arrays, from
+    canonical poses (the torch encoding path included), the encoding alone, and one plain pass."""
+    from pose2clip.data.encodings import encode_poses_torch
     from pose2clip.data.generator import random_poses
     from pose2clip.model.config import Pose2CLIPConfig
     from pose2clip.model.network import Pose2CLIP
 
     model = Pose2CLIP(Pose2CLIPConfig()).eval()
-    poses = random_poses(4096, seed=0)
-    x = torch.from_numpy(encode_poses(poses, "smpl24_euler_height"))
+    poses = random_poses(4096, seed=0).arrays()
+    x = encode_poses_torch(poses, "smpl24_euler_height")
     out = {"parameters": model.num_parameters()}
     with torch.inference_mode():
         for batch in (1, 64, 4096):
+            some = {k: v[:batch] for k, v in poses.items()}
             out[f"mlp_batch{batch}_poses_per_s"] = rate(lambda b=batch: model.encode(x[:b]), batch)
+            out[f"from_poses_batch{batch}_poses_per_s"] = rate(lambda p=some: model.encode(p), batch)
+            out[f"encoding_only_batch{batch}_poses_per_s"] = rate(
+                lambda p=some: encode_poses_torch(p, "smpl24_euler_height"), batch)
         out["naive_single_pass_batch4096_poses_per_s"] = rate(lambda: model(x), 4096)
-    out["encode_from_poses_batch4096_poses_per_s"] = rate(lambda: model.encode(poses), 4096, warmup=1)
     return out
 
 
@@ -239,7 +246,7 @@ def main() -> None:
                 per_pose = results["render"]["render_encode_s_per_pose"]
                 results["render"]["speedup_batch4096"] = per_pose * inf["mlp_batch4096_poses_per_s"]
                 results["render"]["speedup_batch1"] = per_pose * inf["mlp_batch1_poses_per_s"]
-                results["render"]["speedup_from_poses_batch4096"] = per_pose * inf["encode_from_poses_batch4096_poses_per_s"]
+                results["render"]["speedup_from_poses_batch4096"] = per_pose * inf["from_poses_batch4096_poses_per_s"]
             print("render+encode:", json.dumps(results["render"], indent=1), flush=True)
         if "training" not in args.skip:
             results["training"] = bench_training(work, args.train_sequences, args.train_frames)

@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
+from pose2clip.data.canonical import root_height
 from pose2clip.data.encodings import EncodingError, encode_poses
 from pose2clip.data.generator import random_poses
 from pose2clip.model.config import CheckpointError, Pose2CLIPConfig
@@ -94,5 +96,12 @@ def test_encode_accepts_poses_and_encodings_numpy_or_torch():
     assert torch.allclose(model.encode(x[2]), from_poses[2:3], atol=1e-6)  # batch of one: other BLAS path
     one = {"root_orient": poses.root_orient[2], "body_pose": poses.body_pose[2], "transl": poses.transl[2]}
     assert torch.allclose(model.encode(one), from_poses[2:3], atol=1e-5)
+    as_tensors = {k: torch.from_numpy(v) for k, v in poses.arrays().items()}
+    assert torch.equal(model.encode(as_tensors), from_poses)  # canonical poses as torch tensors
+    # The torch encoding path against scipy: 24 joints x Euler 'xyz' (SMPL hands identity) + root height.
+    rotvec = np.concatenate([poses.root_orient[:, None], poses.body_pose, np.zeros((6, 2, 3))], axis=1)
+    euler = Rotation.from_rotvec(rotvec.reshape(-1, 3).astype(np.float64)).as_euler("xyz").reshape(6, 72)
+    reference = np.concatenate([euler, root_height(poses.transl)[:, None]], axis=1).astype(np.float32)
+    assert torch.allclose(model.encode(reference), from_poses, atol=1e-5)
     with pytest.raises(EncodingError, match=r"\(N, 73\) for encoding 'smpl24_euler_height', found shape \(6, 45\)"):
         model.encode(np.zeros((6, 45)))

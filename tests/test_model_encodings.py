@@ -1,14 +1,18 @@
-"""Pose encodings: widths, conventions, the amp15 body map and bad input."""
+"""Pose encodings: widths, conventions, the amp15 body map, bad input, and the torch path
+against an independent scipy reference (including rotations near 0 and pi)."""
+
+from functools import reduce
 
 import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from pose2clip.data import encodings
 from pose2clip.data.canonical import root_height
 from pose2clip.data.encodings import (
     AMP15_BODY_NAMES, AMP15_PARENT_BODIES, AMP15_SMPL_JOINTS, ENCODINGS, EncodingError, amp15_rotations,
-    encode_poses, encode_rotations,
+    axis_angle_to_matrix, encode_poses, encode_poses_torch, encode_rotations,
 )
 from pose2clip.data.generator import random_poses
 from pose2clip.data.skeleton import SMPL_JOINT_NAMES, forward_kinematics, joint_index, local_rotations
@@ -40,7 +44,8 @@ def test_smpl24_layout_is_euler_per_joint_then_height(poses):
 def test_amp15_bodies_compose_their_joints_consistently_with_forward_kinematics(poses):
     """The global rotation of each body's last joint = parent body's global @ body's local rotation."""
     _, glob = forward_kinematics(poses.root_orient, poses.body_pose)
-    bodies = amp15_rotations(local_rotations(poses.root_orient.astype(np.float64), poses.body_pose.astype(np.float64)))
+    local = local_rotations(poses.root_orient.astype(np.float64), poses.body_pose.astype(np.float64))
+    bodies = amp15_rotations(torch.from_numpy(local)).numpy()
     covered = set()
     for b, body in enumerate(AMP15_BODY_NAMES):
         joints = AMP15_SMPL_JOINTS[body]
@@ -79,13 +84,125 @@ def test_bad_input_is_named():
         encode_poses({"root_orient": np.zeros((2, 3)), "body_pose": np.zeros((2, 21, 3))}, "smpl24_euler_height")
     with pytest.raises(EncodingError, match="root_orient"):
         encode_poses({"body_pose": np.zeros((2, 21, 3))}, "amp15_euler")
+    with pytest.raises(EncodingError, match=r"'transl': expected 2 values \(one per pose\), found 3"):
+        encode_poses({"root_orient": np.zeros((2, 3)), "body_pose": np.zeros((2, 21, 3)), "transl": np.zeros((3, 3))},
+                     "smpl24_euler_height")
 
 
 @pytest.mark.parametrize("name", sorted(ENCODINGS))
 def test_torch_encoding_from_rotations_matches(poses, name):
     local = local_rotations(poses.root_orient.astype(np.float64), poses.body_pose.astype(np.float64))
-    rotations = amp15_rotations(local) if name.startswith("amp15") else local
-    got = encode_rotations(torch.from_numpy(rotations), name, torch.from_numpy(root_height(poses.transl)))
+    rotations = amp15_rotations(torch.from_numpy(local)) if name.startswith("amp15") else torch.from_numpy(local)
+    got = encode_rotations(rotations, name, torch.from_numpy(root_height(poses.transl)))
     assert np.allclose(got.numpy(), encode_poses(poses, name), atol=1e-5)
     with pytest.raises(EncodingError, match=r"rotations: expected shape \(N, "):
         encode_rotations(torch.zeros(2, 5, 3, 3), name)
+
+
+def scipy_reference(poses: dict, name: str) -> np.ndarray:
+    """The encoding computed independently with scipy (axis-angle -> matrices -> amp15 products ->
+    ``as_euler("xyz")`` or the first two columns), float64."""
+    spec = ENCODINGS[name]
+    local = local_rotations(np.asarray(poses["root_orient"], np.float64), np.asarray(poses["body_pose"], np.float64))
+    if spec.bodies == "amp15":
+        local = np.stack([reduce(np.matmul, [local[:, joint_index(j)] for j in AMP15_SMPL_JOINTS[body]])
+                          for body in AMP15_BODY_NAMES], axis=1)
+    if spec.rotation == "euler":
+        values = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_euler("xyz").reshape(len(local), -1)
+    else:
+        values = np.concatenate([local[..., :, 0], local[..., :, 1]], axis=-1).reshape(len(local), -1)
+    if spec.uses_height:
+        height = poses["root_height"] if "root_height" in poses else root_height(np.asarray(poses["transl"]))
+        values = np.concatenate([values, np.reshape(height, (-1, 1))], axis=1)
+    return values
+
+
+def assert_encoding_close(got: np.ndarray, expected: np.ndarray, name: str, atol: float = 1e-5) -> None:
+    """Equal to ``atol``; Euler angles compared modulo 2 pi (at +-pi both ends name the same rotation)."""
+    diff = np.abs(got - expected)
+    if ENCODINGS[name].rotation == "euler":
+        angles = slice(0, 3 * ENCODINGS[name].num_rotations)
+        diff[:, angles] = np.minimum(diff[:, angles], 2 * np.pi - diff[:, angles])
+    assert diff.max() <= atol, (name, float(diff.max()), np.unravel_index(diff.argmax(), diff.shape))
+
+
+def random_axes(n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3) random unit vectors."""
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+#: Rotation angles where axis-angle -> matrix formulas break down: 0, tiny, near and at pi, past pi.
+EDGE_ANGLES = np.array([0.0, 1e-12, 1e-9, 1e-7, 1e-5, 1e-3, np.pi - 1e-3, np.pi - 1e-7, np.pi, np.pi + 1e-7, 4.0])
+
+
+def edge_poses(rng: np.random.Generator, repeats: int = 4) -> dict:
+    """Poses whose 22 joint rotations all have angles from EDGE_ANGLES, about random axes."""
+    n = len(EDGE_ANGLES) * repeats
+    angle = np.repeat(EDGE_ANGLES, repeats)[:, None, None]
+    rotvec = random_axes(n * 22, rng).reshape(n, 22, 3) * angle
+    return {"root_orient": rotvec[:, 0], "body_pose": rotvec[:, 1:], "transl": rng.normal(0, 0.3, (n, 3))}
+
+
+def near_gimbal_lock_poses(rng: np.random.Generator, n: int = 16, margin: float = 1e-3) -> dict:
+    """Poses whose joints have a middle Euler angle within ``margin`` of +-90 degrees (where the
+    first and last angle amplify rounding by 1 / margin: float32 math would miss 1e-5 there)."""
+    euler = rng.uniform(-np.pi, np.pi, (n * 22, 3))
+    euler[:, 1] = rng.choice([-1.0, 1.0], n * 22) * (np.pi / 2 - margin)
+    rotvec = Rotation.from_euler("xyz", euler).as_rotvec().reshape(n, 22, 3)
+    return {"root_orient": rotvec[:, 0], "body_pose": rotvec[:, 1:], "root_height": rng.uniform(0, 1, n)}
+
+
+@pytest.mark.parametrize("name", sorted(ENCODINGS))
+def test_torch_path_matches_scipy_reference_including_angles_near_0_and_pi(poses, name):
+    rng = np.random.default_rng(11)
+    for batch in (poses.arrays(), edge_poses(rng), near_gimbal_lock_poses(rng)):
+        expected = scipy_reference(batch, name)
+        from_numpy = encode_poses_torch(batch, name)
+        assert from_numpy.dtype == torch.float32 and from_numpy.shape == expected.shape
+        assert_encoding_close(from_numpy.numpy(), expected, name)
+        as_tensors = {k: torch.as_tensor(np.asarray(v, np.float32)) for k, v in batch.items()}
+        assert_encoding_close(encode_poses_torch(as_tensors, name).numpy(), scipy_reference(
+            {k: v.numpy() for k, v in as_tensors.items()}, name), name)
+        assert np.array_equal(encode_poses(batch, name), from_numpy.numpy())
+
+
+def test_axis_angle_to_matrix_is_exact_near_0_and_pi():
+    rng = np.random.default_rng(5)
+    rotvec = random_axes(len(EDGE_ANGLES) * 50, rng) * np.repeat(EDGE_ANGLES, 50)[:, None]
+    got = axis_angle_to_matrix(torch.from_numpy(rotvec)).numpy()
+    expected = Rotation.from_rotvec(rotvec).as_matrix()
+    assert np.isfinite(got).all()
+    assert np.abs(got - expected).max() < 1e-14
+    assert np.abs(got @ got.swapaxes(-1, -2) - np.eye(3)).max() < 1e-14
+    assert np.array_equal(got[EDGE_ANGLES.repeat(50) == 0], np.broadcast_to(np.eye(3), (50, 3, 3)))
+    # Tiny angles: R - R^T = 2 sin(t)/t [v]x must keep full relative precision (no 0/0, no cancellation).
+    tiny = rotvec[np.isin(EDGE_ANGLES.repeat(50), (1e-12, 1e-9))]
+    skew = axis_angle_to_matrix(torch.from_numpy(tiny)).numpy()
+    assert np.allclose((skew[:, 2, 1] - skew[:, 1, 2]) / 2, tiny[:, 0], rtol=1e-12, atol=0)
+    single = axis_angle_to_matrix(torch.tensor([0.0, 0.0, np.pi / 2], dtype=torch.float32))
+    quarter_turn_about_z = torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    assert single.dtype == torch.float32 and torch.allclose(single, quarter_turn_about_z, atol=1e-6)
+
+
+def test_torch_path_is_differentiable_after_an_inference_mode_call(poses):
+    encodings._skew_basis.cache_clear()
+    encodings._amp15_joint_table.cache_clear()
+    with torch.inference_mode():  # fills the cached constants; they must still work with autograd
+        encode_poses_torch(poses, "amp15_rot6d")
+    root = torch.tensor(poses.root_orient[:4], dtype=torch.float64, requires_grad=True)
+    body = torch.zeros(4, 21, 3, dtype=torch.float64, requires_grad=True)  # angle 0: gradient still finite
+    out = encode_poses_torch({"root_orient": root, "body_pose": body}, "amp15_rot6d")
+    out.sum().backward()
+    assert torch.isfinite(root.grad).all() and torch.isfinite(body.grad).all() and root.grad.abs().sum() > 0
+    assert torch.autograd.gradcheck(axis_angle_to_matrix, (root.detach().clone().requires_grad_(),))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_torch_path_on_cuda_matches_cpu(poses):
+    on_gpu = {k: torch.as_tensor(v).cuda() for k, v in poses.arrays().items()}
+    for name in ENCODINGS:
+        got = encode_poses_torch(on_gpu, name)
+        assert got.device.type == "cuda"
+        assert_encoding_close(got.cpu().numpy(), encode_poses(poses, name), name)
+        assert encode_poses_torch(poses, name, "cuda").device.type == "cuda"

@@ -45,18 +45,28 @@ SMPL rest pose).
     grove_rl must give each simulated body's rotation relative to its parent body in the same
     frames (y-up, the body facing +z, its left at +x, rest pose = SMPL's T-pose) to produce the
     same vector; :func:`encode_rotations` turns such rotation matrices (torch) into the encoding.
+
+Everything is computed in torch, batched, on any device with float64:
+:func:`encode_poses_torch` (canonical poses as numpy arrays or torch tensors -> a float32
+tensor; what ``Pose2CLIP.encode`` uses) and :func:`encode_poses`, its numpy face on the CPU
+(training data). The tests compare it with an independent scipy computation.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from pose2clip.data.canonical import PoseSequence, root_height
-from pose2clip.data.skeleton import NUM_BODY_JOINTS, joint_index, local_rotations
+from pose2clip.data.canonical import PoseSequence
+from pose2clip.data.skeleton import NUM_BODY_JOINTS, SMPL_JOINT_NAMES, joint_index, rest_joints
+
+if TYPE_CHECKING:  # torch is imported on first use: the `pose2clip` command starts without it
+    import torch
 
 AMP15_BODY_NAMES: tuple[str, ...] = (
     "pelvis", "torso", "head",
@@ -94,7 +104,8 @@ AMP15_SMPL_JOINTS: dict[str, tuple[str, ...]] = {
     "left_foot": ("left_ankle", "left_foot"),
 }
 
-EULER_ORDER = "xyz"
+#: Pose fields a mapping may hold as numpy arrays or torch tensors (any device).
+PoseMapping = Mapping[str, Any]
 
 
 class EncodingError(ValueError):
@@ -118,35 +129,6 @@ class PoseEncoding:
         """Rotations per pose: 24 or 15."""
         return 24 if self.bodies == "smpl24" else len(AMP15_BODY_NAMES)
 
-    def from_rotations(self, local: np.ndarray) -> np.ndarray:
-        """The rotation part (N, dim - height) from SMPL local rotations (N, 24, 3, 3)."""
-        rotations = amp15_rotations(local) if self.bodies == "amp15" else local
-        values = _euler(rotations) if self.rotation == "euler" else _rot6d(rotations)
-        return values.reshape(len(local), -1)
-
-
-def _euler(matrices: np.ndarray) -> np.ndarray:
-    """Euler 'xyz' angles (..., 3) of rotation matrices (..., 3, 3)."""
-    flat = matrices.reshape(-1, 3, 3)
-    return Rotation.from_matrix(flat).as_euler(EULER_ORDER).reshape(*matrices.shape[:-2], 3)
-
-
-def _rot6d(matrices: np.ndarray) -> np.ndarray:
-    """The first two columns (..., 6) of rotation matrices (..., 3, 3): column 0, then column 1."""
-    return np.concatenate([matrices[..., :, 0], matrices[..., :, 1]], axis=-1)
-
-
-def amp15_rotations(local: np.ndarray) -> np.ndarray:
-    """Local rotations (N, 15, 3, 3) of the 15 humanoid bodies from SMPL ones (N, 24, 3, 3)."""
-    out = np.empty((local.shape[0], len(AMP15_BODY_NAMES), 3, 3))
-    for b, body in enumerate(AMP15_BODY_NAMES):
-        joints = [joint_index(j) for j in AMP15_SMPL_JOINTS[body]]
-        rot = local[:, joints[0]]
-        for j in joints[1:]:
-            rot = rot @ local[:, j]
-        out[:, b] = rot
-    return out
-
 
 ENCODINGS: dict[str, PoseEncoding] = {
     e.name: e
@@ -168,31 +150,75 @@ def get_encoding(name: str) -> PoseEncoding:
         raise EncodingError(f"unknown pose encoding {name!r}; expected one of {sorted(ENCODINGS)}") from None
 
 
-def _pose_arrays(poses: PoseSequence | Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """root_orient (N,3), body_pose (N,21,3) and root height (N,) or None, with a batch axis."""
-    if isinstance(poses, PoseSequence):
-        poses = {"root_orient": poses.root_orient, "body_pose": poses.body_pose, "transl": poses.transl}
-    for key in ("root_orient", "body_pose"):
-        if key not in poses:
-            raise EncodingError(f"poses: field {key!r}: expected an array, found nothing (keys {sorted(poses)})")
-    root = np.asarray(poses["root_orient"], np.float64)
-    body = np.asarray(poses["body_pose"], np.float64)
-    single = root.ndim == 1
-    if single:
-        root, body = root[None], body[None]
-    n = root.shape[0]
-    if root.shape != (n, 3):
-        raise EncodingError(f"poses: field 'root_orient': expected shape (N, 3), found {root.shape}")
-    if body.shape not in ((n, NUM_BODY_JOINTS, 3), (n, NUM_BODY_JOINTS * 3)):
-        raise EncodingError(f"poses: field 'body_pose': expected shape ({n}, 21, 3), found {body.shape}")
-    height = None
-    if "root_height" in poses:
-        height = np.asarray(poses["root_height"], np.float64).reshape(-1)
-    elif "transl" in poses:
-        height = root_height(np.asarray(poses["transl"], np.float64).reshape(n, 3)).astype(np.float64)
-    if height is not None and height.shape != (n,):
-        raise EncodingError(f"poses: field 'root_height': expected shape ({n},), found {height.shape}")
-    return root, body.reshape(n, NUM_BODY_JOINTS, 3), height
+@lru_cache(maxsize=8)
+def _skew_basis(device: "torch.device", dtype: "torch.dtype") -> "torch.Tensor":
+    """(3, 9): ``v @ basis`` is the cross-product matrix ``[v]x`` of v, flattened row by row."""
+    import torch
+
+    with torch.inference_mode(False):  # a cached tensor must stay usable outside inference mode
+        basis = torch.zeros(3, 3, 3, dtype=dtype)
+        for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # [v]x[j, i] = -[v]x[i, j] = v[k]
+            basis[k, i, j], basis[k, j, i] = -1.0, 1.0
+        return basis.reshape(3, 9).to(device)
+
+
+def axis_angle_to_matrix(rotvec: "torch.Tensor") -> "torch.Tensor":
+    """Rotation matrices (..., 3, 3) of axis-angle vectors (..., 3) (torch, any device, batched).
+
+    Rodrigues' formula ``R = cos(t) I + sin(t)/t [v]x + (1 - cos(t))/t^2 v v^T`` with t = |v|,
+    its two ratios written as ``sinc`` (``(1 - cos t)/t^2 = sinc(t/2)^2 / 2``), so nothing is
+    divided by t and nothing cancels: exact identity at t = 0, full precision near 0 and at pi.
+    """
+    import torch
+
+    angle = torch.linalg.vector_norm(rotvec, dim=-1, keepdim=True)[..., None]
+    sin_ratio = torch.sinc(angle / math.pi)  # torch.sinc(x) = sin(pi x) / (pi x)
+    cos_ratio = 0.5 * torch.sinc(angle / (2 * math.pi)) ** 2
+    skew = (rotvec @ _skew_basis(rotvec.device, rotvec.dtype)).unflatten(-1, (3, 3))
+    outer = rotvec[..., :, None] * rotvec[..., None, :]
+    eye = torch.eye(3, dtype=rotvec.dtype, device=rotvec.device)
+    return torch.cos(angle) * eye + sin_ratio * skew + cos_ratio * outer
+
+
+def smpl_local_rotations(root_orient: "torch.Tensor", body_pose: "torch.Tensor") -> "torch.Tensor":
+    """Local rotation matrices (N, 24, 3, 3) of the SMPL joints; joints 22/23 (SMPL's hands) identity.
+
+    Args:
+        root_orient: (N, 3) axis-angle of the pelvis.
+        body_pose: (N, 21, 3) axis-angle of joints 1..21 relative to their parents.
+    """
+    import torch
+
+    hands = root_orient.new_zeros((len(root_orient), len(SMPL_JOINT_NAMES) - 1 - NUM_BODY_JOINTS, 3))
+    return axis_angle_to_matrix(torch.cat([root_orient[:, None], body_pose, hands], dim=1))
+
+
+@lru_cache(maxsize=8)
+def _amp15_joint_table(device: "torch.device") -> "torch.Tensor":
+    """(15, 3) long: each humanoid body's SMPL joint indices, parent first, padded with 24 (identity)."""
+    import torch
+
+    width = max(len(joints) for joints in AMP15_SMPL_JOINTS.values())
+    identity = len(SMPL_JOINT_NAMES)
+    rows = [[joint_index(j) for j in AMP15_SMPL_JOINTS[body]] for body in AMP15_BODY_NAMES]
+    with torch.inference_mode(False):  # a cached tensor must stay usable outside inference mode
+        return torch.tensor([row + [identity] * (width - len(row)) for row in rows], device=device)
+
+
+def amp15_rotations(local: "torch.Tensor") -> "torch.Tensor":
+    """Local rotations (N, 15, 3, 3) of the 15 humanoid bodies from SMPL ones (N, 24, 3, 3).
+
+    Each body's rotation is the product, parent joint first, of its joints' local rotations.
+    """
+    import torch
+
+    identity = torch.eye(3, dtype=local.dtype, device=local.device).expand(len(local), 1, 3, 3)
+    table = _amp15_joint_table(local.device)
+    factors = torch.cat([local, identity], dim=1).index_select(1, table.flatten()).unflatten(1, table.shape)
+    product = factors[:, :, 0]
+    for column in range(1, table.shape[1]):
+        product = product @ factors[:, :, column]
+    return product
 
 
 def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "torch.Tensor | None" = None) -> "torch.Tensor":
@@ -205,8 +231,9 @@ def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "tor
         encoding: a name from ENCODINGS.
         root_height: (N,) pelvis height, needed by the ``*_height`` encodings.
 
-    Returns (N, dim) in the rotations' dtype, equal to ``encode_poses`` of the same poses
-    (Euler via ``atan2``/``asin``: the scipy convention away from gimbal lock, |y| = 90 deg).
+    Returns (N, dim) in the rotations' dtype; the last step of :func:`encode_poses_torch`, so
+    it equals ``encode_poses`` of the same poses (Euler via ``atan2``/``asin``: scipy's
+    ``as_euler("xyz")`` convention away from gimbal lock, |y| = 90 deg).
     """
     import torch
 
@@ -229,22 +256,91 @@ def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "tor
     return torch.cat(columns, dim=1)
 
 
-def encode_poses(poses: PoseSequence | Mapping[str, np.ndarray], encoding: str) -> np.ndarray:
-    """Encode canonical poses as float32 vectors (N, dim) of the named encoding.
+@lru_cache(maxsize=1)
+def _pelvis_rest_height() -> float:
+    """Height of the neutral body's pelvis at zero ``transl``: root height = ``transl[:, 1]`` + this.
+
+    The definition of :func:`pose2clip.data.canonical.root_height`, here for tensors.
+    """
+    return float(rest_joints()[0, 1])
+
+
+def _field(poses: PoseMapping, key: str, device: "torch.device | str | None") -> "torch.Tensor":
+    """One pose field as a float64 tensor on ``device`` (None: where it is; numpy goes to the CPU)."""
+    import torch
+
+    value = poses[key]
+    if not isinstance(value, torch.Tensor):
+        array = np.asarray(value, np.float64)
+        value = torch.from_numpy(array if array.flags.writeable else array.copy())  # torch wants writable memory
+    return value.to(device=device, dtype=torch.float64)
+
+
+def _pose_tensors(poses: PoseSequence | PoseMapping, device: "torch.device | str | None"
+                  ) -> tuple["torch.Tensor", "torch.Tensor", "torch.Tensor | None"]:
+    """root_orient (N,3), body_pose (N,21,3) and root height (N,) or None: float64, batched, on device."""
+    if isinstance(poses, PoseSequence):
+        poses = {"root_orient": poses.root_orient, "body_pose": poses.body_pose, "transl": poses.transl}
+    for key in ("root_orient", "body_pose"):
+        if key not in poses:
+            raise EncodingError(f"poses: field {key!r}: expected an array, found nothing (keys {sorted(poses)})")
+    root = _field(poses, "root_orient", device)
+    body = _field(poses, "body_pose", root.device)
+    if root.ndim == 1:
+        root, body = root[None], body[None]
+    n = root.shape[0]
+    if root.shape != (n, 3):
+        raise EncodingError(f"poses: field 'root_orient': expected shape (N, 3), found {tuple(root.shape)}")
+    if body.shape not in ((n, NUM_BODY_JOINTS, 3), (n, NUM_BODY_JOINTS * 3)):
+        raise EncodingError(f"poses: field 'body_pose': expected shape ({n}, 21, 3), found {tuple(body.shape)}")
+    return root, body.reshape(n, NUM_BODY_JOINTS, 3), _height(poses, n, root.device)
+
+
+def _height(poses: PoseMapping, n: int, device: "torch.device") -> "torch.Tensor | None":
+    """Root height (N,) from ``root_height``, else from canonical ``transl``; None without either."""
+    if "root_height" in poses:
+        key, height = "root_height", _field(poses, "root_height", device).reshape(-1)
+    elif "transl" in poses:
+        transl = _field(poses, "transl", device)
+        if transl.shape[-1:] != (3,):
+            raise EncodingError(f"poses: field 'transl': expected shape ({n}, 3), found {tuple(transl.shape)}")
+        key, height = "transl", transl.reshape(-1, 3)[:, 1] + _pelvis_rest_height()
+    else:
+        return None
+    if height.shape != (n,):
+        raise EncodingError(f"poses: field {key!r}: expected {n} values (one per pose), found {height.shape[0]}")
+    return height
+
+
+def encode_poses_torch(poses: PoseSequence | PoseMapping, encoding: str,
+                       device: "torch.device | str | None" = None) -> "torch.Tensor":
+    """Encode canonical poses as float32 tensors (N, dim) of the named encoding, all in torch.
 
     Args:
         poses: a PoseSequence, or a mapping with ``root_orient (N,3)``, ``body_pose (N,21,3)``
-            and, for encodings with height, ``root_height (N,)`` or canonical ``transl (N,3)``.
-            A single pose (``root_orient (3,)``) gives one row.
+            and, for encodings with height, ``root_height (N,)`` or canonical ``transl (N,3)``;
+            numpy arrays or torch tensors. A single pose (``root_orient (3,)``) gives one row.
         encoding: a name from :data:`ENCODINGS`.
+        device: where to compute; default where ``root_orient`` is (the CPU for numpy).
+
+    Axis-angle -> rotation matrices (:func:`axis_angle_to_matrix`) -> the amp15 composition
+    where needed -> :func:`encode_rotations`, computed in float64 (Euler angles near gimbal
+    lock need it: float32 is off by about 1e-4 within 1e-3 rad of it) and returned as float32.
+    The device must support float64 (CPU and CUDA do; Apple's MPS does not).
     """
+    import torch
+
     spec = get_encoding(encoding)
-    root, body, height = _pose_arrays(poses)
-    columns = [spec.from_rotations(local_rotations(root, body))]
-    if spec.uses_height:
-        if height is None:
-            raise EncodingError(
-                f"poses: field 'root_height': encoding {encoding!r} needs 'root_height' or 'transl', found neither"
-            )
-        columns.append(height[:, None])
-    return np.concatenate(columns, axis=1).astype(np.float32)
+    root, body, height = _pose_tensors(poses, device)
+    if spec.uses_height and height is None:
+        raise EncodingError(
+            f"poses: field 'root_height': encoding {encoding!r} needs 'root_height' or 'transl', found neither"
+        )
+    local = smpl_local_rotations(root, body)
+    rotations = amp15_rotations(local) if spec.bodies == "amp15" else local
+    return encode_rotations(rotations, encoding, height).to(torch.float32)
+
+
+def encode_poses(poses: PoseSequence | PoseMapping, encoding: str) -> np.ndarray:
+    """Encode canonical poses as float32 numpy vectors (N, dim): :func:`encode_poses_torch` on the CPU."""
+    return encode_poses_torch(poses, encoding, "cpu").numpy()

@@ -16,12 +16,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from pose2clip.data.canonical import PoseSequence
-from pose2clip.data.encodings import EncodingError, encode_poses
+from pose2clip.data.encodings import EncodingError, PoseMapping, encode_poses_torch
 from pose2clip.model.checkpoint import load_state, resolve_checkpoint, save_checkpoint
 from pose2clip.model.config import Pose2CLIPConfig
 from pose2clip.model.text import ClipTextTower
 
-PoseInput = PoseSequence | Mapping[str, np.ndarray] | np.ndarray | torch.Tensor
+PoseInput = PoseSequence | PoseMapping | np.ndarray | torch.Tensor
 
 
 class Pose2CLIP(nn.Module):
@@ -56,12 +56,13 @@ class Pose2CLIP(nn.Module):
     def prepare(self, poses: PoseInput) -> torch.Tensor:
         """Encodings (N, input_dim) on the model's device from any accepted pose input.
 
-        Accepts canonical poses (a PoseSequence or a mapping of pose arrays, one or many) or
-        already-encoded arrays (numpy or torch, shape (input_dim,) or (N, input_dim)).
+        Accepts canonical poses (a PoseSequence or a mapping of pose arrays, numpy or torch, one
+        or many; encoded in torch on the model's device) or already-encoded arrays (numpy or
+        torch, shape (input_dim,) or (N, input_dim)).
         """
         device = self.input_mean.device
         if isinstance(poses, (PoseSequence, Mapping)):
-            return torch.from_numpy(encode_poses(poses, self.config.encoding)).to(device)
+            return encode_poses_torch(poses, self.config.encoding, device)
         x = torch.as_tensor(np.asarray(poses, np.float32) if not isinstance(poses, torch.Tensor) else poses)
         x = x.to(device=device, dtype=torch.float32)
         if x.ndim == 1:
