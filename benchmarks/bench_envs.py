@@ -6,8 +6,8 @@ One run prints, per embodiment, env-steps/s (summed over environments) of:
 - ``batched-1thread``: the same with the rollout on the calling thread only;
 - ``gym-sync``: gymnasium's ``SyncVectorEnv`` over single environments of the same model and
   rules (``SingleMujocoEnv``), stepped one after another: the naive way;
-- for ant and cartpole also gymnasium's own ``Ant-v5`` / ``InvertedPendulum-v5`` (the same
-  MJCF files) in a ``SyncVectorEnv``.
+- for ant, cartpole and humanoid_v5 also gymnasium's own ``Ant-v5`` / ``InvertedPendulum-v5`` /
+  ``Humanoid-v5`` (the same MJCF files) in a ``SyncVectorEnv``.
 Then the wall time of PPO for 100k environment steps on Ant (64 envs x 32 steps a rollout).
 
     .venv/bin/python benchmarks/bench_envs.py [--num-envs 64] [--steps 100] [--ppo-steps 100000]
@@ -30,7 +30,7 @@ import torch
 from grove_rl.envs import EMBODIMENTS, make_env, make_vector_env
 from grove_rl.ppo import PPOConfig, train
 
-GYMNASIUM_TWINS = {"ant": "Ant-v5", "cartpole": "InvertedPendulum-v5"}
+GYMNASIUM_TWINS = {"ant": "Ant-v5", "cartpole": "InvertedPendulum-v5", "humanoid_v5": "Humanoid-v5"}
 
 
 def machine() -> str:

@@ -61,3 +61,17 @@ def test_envs_lists_bodies_in_order(capsys):
     assert "bodies (15): 0 pelvis, 1 torso, 2 head, 3 right_upper_arm" in out
     assert "embodiment humanoid15: world frame z up" in out and "control step 0.02 s" in out
     assert "expert tasks: walk_sideways, jump_up (default walk_sideways)" in out
+    assert "bodies (13): 0 torso, 1 lwaist, 2 pelvis, 3 right_thigh" in out
+    assert "embodiment humanoid_v5: world frame z up" in out and "control step 0.015 s" in out
+    assert "expert tasks: walk_forward (default walk_forward)" in out
+
+
+def test_train_humanoid_v5_with_the_expert_reward(tmp_path, capsys):
+    run = tmp_path / "run"
+    args = ["train", "--env", "humanoid_v5", "--reward", "expert", "--steps", "256", "--num-envs", "4",
+            "--no-progress", "-o", str(run)]
+    assert main(args) == 0, capsys.readouterr().err
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["global_step"] == 256
+    config = json.loads((run / "policy" / "config.json").read_text())
+    assert (config["env"], config["task"], config["obs_dim"], config["act_dim"]) == ("humanoid_v5", "walk_forward", 45, 17)

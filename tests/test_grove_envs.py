@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium
 import mujoco
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 from grove_rl.envs import EMBODIMENTS, make_env, make_vector_env
-from grove_rl.envs.embodiments import HUMANOID15_BODIES
+from grove_rl.envs.embodiments import HUMANOID15_BODIES, HUMANOID_V5_BODIES
 
 torch.set_num_threads(1)
 
@@ -17,6 +18,11 @@ DOCUMENTED_HUMANOID15 = (
     "pelvis", "torso", "head", "right_upper_arm", "right_lower_arm", "right_hand",
     "left_upper_arm", "left_lower_arm", "left_hand", "right_thigh", "right_shin", "right_foot",
     "left_thigh", "left_shin", "left_foot",
+)
+DOCUMENTED_HUMANOID_V5 = (
+    "torso", "lwaist", "pelvis", "right_thigh", "right_shin", "right_foot",
+    "left_thigh", "left_shin", "left_foot", "right_upper_arm", "right_lower_arm",
+    "left_upper_arm", "left_lower_arm",
 )
 ALL_ENVS = sorted(EMBODIMENTS)
 
@@ -223,3 +229,56 @@ def test_a_reward_of_the_wrong_shape_is_named_in_the_error():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"per_body_reward must return a tensor of shape \(2,\), got \(2, 13\)"):
         env.step(np.zeros((2, 8)))
+
+
+def test_humanoid_v5_bodies_are_the_documented_thirteen_in_model_order():
+    env = make_vector_env("humanoid_v5", 2)
+    assert HUMANOID_V5_BODIES == DOCUMENTED_HUMANOID_V5
+    assert tuple(env.model.body(i).name for i in range(1, env.model.nbody)) == DOCUMENTED_HUMANOID_V5
+    assert set(DOCUMENTED_HUMANOID15) - set(DOCUMENTED_HUMANOID_V5) == {"head", "right_hand", "left_hand"}
+    env.reset(seed=0)
+    state = env.body_state()
+    assert state.body_names == DOCUMENTED_HUMANOID_V5
+    assert state.pos.shape == (2, 13, 3) and state.quat.shape == (2, 13, 4)
+    assert state.lin_vel.shape == (2, 13, 3) and state.ang_vel.shape == (2, 13, 3)
+    assert state.qpos.shape == (2, 24) and state.qvel.shape == (2, 23)
+    assert env.single_observation_space.shape == (45,) and env.single_action_space.shape == (17,)
+    assert env.dt == pytest.approx(0.015) and env.max_episode_steps == 300
+    z = {name: float(state.pos[0, state.index(name), 2]) for name in DOCUMENTED_HUMANOID_V5}
+    assert z["torso"] > z["lwaist"] > z["pelvis"] > z["right_shin"] > z["right_foot"]
+    assert 1.39 < z["torso"] < 1.41  # the free root starts at 1.4 m, as in Humanoid-v5
+
+
+def test_humanoid_v5_steps_exactly_like_gymnasiums_humanoid_v5():
+    env = make_vector_env("humanoid_v5", 1)
+    env.reset(seed=1)
+    twin = gymnasium.make("Humanoid-v5").unwrapped
+    twin.reset(seed=0)
+    assert twin.frame_skip == env.embodiment.frame_skip
+    np.testing.assert_array_equal(twin.model.body_mass, env.model.body_mass)
+    twin.set_state(env.qpos[0].copy(), env.qvel[0].copy())
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        action = rng.uniform(-1, 1, 17)
+        env.advance(action[None])
+        twin.do_simulation(0.4 * action, twin.frame_skip)  # Humanoid-v5 controls lie in [-0.4, 0.4]
+        np.testing.assert_allclose(env.qpos[0], twin.data.qpos, atol=1e-8)
+        np.testing.assert_allclose(env.qvel[0], twin.data.qvel, atol=1e-7)
+    twin.close()
+
+
+def test_humanoid_v5_terminates_outside_the_healthy_torso_height_range():
+    env = make_vector_env("humanoid_v5", 5)
+    qpos = np.tile(env.model.qpos0, (5, 1))
+    qpos[:, 2] = [0.99, 1.0, 1.01, 1.99, 2.0]
+    fallen = env.embodiment.is_fallen(qpos, env._body_arrays())
+    np.testing.assert_array_equal(fallen, [True, True, False, False, True])  # healthy: 1.0 < z < 2.0
+    env.reset(seed=0)
+    fell_at = None
+    for step in range(100):  # 1.5 s without actuation
+        _, _, terminated, _ = env.advance(np.zeros((5, 17)))
+        if terminated.all():
+            fell_at = step
+            break
+    assert fell_at is not None and fell_at > 10, fell_at
+    assert np.all(env.qpos[:, 2] <= 1.0)

@@ -96,3 +96,13 @@ def test_every_task_names_a_registered_embodiment_with_valid_references():
         assert get_task(body.default_task, body.name).embodiment == body.name
     with pytest.raises(KeyError, match="unknown expert task"):
         get_task("fly")
+
+
+def test_walk_forward_is_the_humanoid_v5_torso_forward_velocity():
+    task = get_task("walk_forward", "humanoid_v5")
+    env = make_vector_env("humanoid_v5", 2)
+    for row, vx in enumerate((0.7, -0.3)):
+        qvel = np.zeros(env.model.nv)
+        qvel[0] = vx  # the free root's world x velocity: the torso is the root
+        env.set_state(row, env.model.qpos0, qvel)
+    np.testing.assert_allclose(task.reward(env.body_state(), torch.zeros(2, 17)).numpy(), [0.7, -0.3], atol=1e-6)

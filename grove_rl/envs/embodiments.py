@@ -1,4 +1,4 @@
-"""The registered embodiments: humanoid15, ant, cartpole and anymal_c.
+"""The registered embodiments: humanoid15, ant, cartpole, anymal_c and humanoid_v5.
 
 Body orders (the ``B`` axis of every state tensor):
 
@@ -11,6 +11,13 @@ Body orders (the ``B`` axis of every state tensor):
   aux_4, right_back_foot (the feet are unnamed in gymnasium's file; named here).
 - ``cartpole`` (gymnasium's v5 ``inverted_pendulum.xml``): cart, pole.
 - ``anymal_c``: base, then per leg LF, RF, LH, RH: HIP, THIGH, SHANK, FOOT.
+- ``humanoid_v5`` (gymnasium's v5 ``humanoid.xml``, the model of ``Humanoid-v5``), in the
+  model's own order: torso, lwaist, pelvis, right_thigh, right_shin, right_foot, left_thigh,
+  left_shin, left_foot, right_upper_arm, right_lower_arm, left_upper_arm, left_lower_arm.
+  It has no head or hand bodies (the head is a geom of the torso, each hand a geom of its
+  lower arm) and an extra lower-waist body, so of humanoid15's 15 bodies all but head and
+  hands have a namesake here; the torso is the free root, at chest height. See
+  docs/grove_rl.md for the correspondence table.
 """
 
 from __future__ import annotations
@@ -41,6 +48,14 @@ ANT_BODIES = (
     "right_back_leg", "aux_4", "right_back_foot",
 )
 
+HUMANOID_V5_BODIES = (
+    "torso", "lwaist", "pelvis",
+    "right_thigh", "right_shin", "right_foot",
+    "left_thigh", "left_shin", "left_foot",
+    "right_upper_arm", "right_lower_arm",
+    "left_upper_arm", "left_lower_arm",
+)
+
 ANYMAL_LEGS = ("LF", "RF", "LH", "RH")  # model order of legs, joints and actuators
 ANYMAL_BODIES = ("base",) + tuple(f"{leg}_{part}" for leg in ANYMAL_LEGS for part in ("HIP", "THIGH", "SHANK", "FOOT"))
 #: Standing joint angles (HAA, HFE, KFE) per leg in ANYMAL_LEGS order, radians.
@@ -52,6 +67,7 @@ HUMANOID_FALL_HEIGHT = 0.6  # pelvis height (m) below which the humanoid has fal
 ANT_HEALTHY_Z = (0.2, 1.0)  # torso height range of gymnasium's Ant-v5
 CARTPOLE_MAX_TILT = 0.2  # pole angle (rad) beyond which the pole has fallen, as InvertedPendulum-v5
 ANYMAL_FALL_HEIGHT = 0.25
+HUMANOID_V5_HEALTHY_Z = (1.0, 2.0)  # torso height range (open) of gymnasium's Humanoid-v5
 
 
 def _joints_and_velocities(qpos: np.ndarray, qvel: np.ndarray, bodies: BodyArrays) -> np.ndarray:
@@ -70,6 +86,12 @@ def _humanoid_fallen(qpos: np.ndarray, bodies: BodyArrays) -> np.ndarray:
 def _ant_fallen(qpos: np.ndarray, bodies: BodyArrays) -> np.ndarray:
     z = qpos[:, 2]
     return (z < ANT_HEALTHY_Z[0]) | (z > ANT_HEALTHY_Z[1])
+
+
+def _humanoid_v5_fallen(qpos: np.ndarray, bodies: BodyArrays) -> np.ndarray:
+    """Unhealthy as in Humanoid-v5: the torso (free root) height is not strictly inside the range."""
+    z = qpos[:, 2]
+    return ~((z > HUMANOID_V5_HEALTHY_Z[0]) & (z < HUMANOID_V5_HEALTHY_Z[1]))
 
 
 def _cartpole_fallen(qpos: np.ndarray, bodies: BodyArrays) -> np.ndarray:
@@ -145,6 +167,20 @@ EMBODIMENTS: dict[str, Embodiment] = {
         init_qpos=_anymal_stand_qpos(),
         action_offset=tuple(angle for leg in ANYMAL_LEGS for angle in ANYMAL_STAND[leg]),
         action_scale=0.5,
+    ),
+    "humanoid_v5": Embodiment(
+        name="humanoid_v5",
+        model_path=GYMNASIUM_ASSETS / "humanoid.xml",
+        body_names=HUMANOID_V5_BODIES,
+        frame_skip=5,
+        observe=_joints_and_velocities,
+        is_fallen=_humanoid_v5_fallen,
+        default_task="walk_forward",
+        policy_widths=(400, 200, 100),
+        learning_rate=5e-4,
+        reset_qpos_noise=0.01,
+        reset_qvel_noise=0.01,
+        camera_distance=4.0,
     ),
 }
 

@@ -33,7 +33,7 @@ class ExpertTask:
 
 
 def run_forward(state: BodyState, action: torch.Tensor) -> torch.Tensor:
-    """Ant "running forward": world x velocity of the torso, m/s."""
+    """Ant "running forward", humanoid_v5 "walking forward": world x velocity of the torso, m/s."""
     return state.lin_vel[:, state.index("torso"), 0]
 
 
@@ -95,6 +95,8 @@ EXPERT_TASKS: dict[str, ExpertTask] = {
                    return_low=0.0, return_high=EPISODE_STEPS * 1.0),
         ExpertTask("jump_up", "anymal_c", "jump up", jump_up,
                    return_low=EPISODE_STEPS * ANYMAL_STAND_HEIGHT, return_high=EPISODE_STEPS * (ANYMAL_STAND_HEIGHT + 0.3)),
+        ExpertTask("walk_forward", "humanoid_v5", "walk forward", run_forward,
+                   return_low=0.0, return_high=EPISODE_STEPS * 1.0),
         ExpertTask("bow", "humanoid15", "bow at a right angle", bow,
                    return_low=0.0, return_high=EPISODE_STEPS * 1.0),
     )
