@@ -240,3 +240,10 @@ def test_ray_backend_on_local_cluster_gives_the_same_rows(setup, tmp_path):
     assert summary["shards_written"] == 3
     assert verify_shards(out) == []
     assert_same_rows(out, setup["reference"])
+
+
+def test_rendered_shards_match_their_pose_store(setup, capsys):
+    assert verify_shards(setup["reference"], setup["store"]) == []
+    assert main(["shards", "verify", str(setup["reference"])]) == 0  # the store is found next to the shard directory
+    captured = capsys.readouterr()
+    assert f"recorded in the index: {setup['store']}" in captured.err and "rows match the pose store" in captured.out

@@ -12,7 +12,7 @@ from pose2clip.render.bodies import BODY_NAMES, SMPLX_GENDERS, SMPLX_MODEL_TYPES
 from pose2clip.render.clip_encoder import AUTOCAST_DTYPES, DEFAULT_MODEL, DEFAULT_PRETRAINED
 from pose2clip.render.pipeline import BACKENDS, REFUSED_NAME, ClipOptions, RenderError, RenderOptions, render_pose_store
 from pose2clip.render.pyrender_backend import GL_PLATFORMS
-from pose2clip.render.verify import verify_shards
+from pose2clip.render.verify import recorded_pose_store, verify_shards
 from pose2clip.render.views import RENDERER_NAMES, RenderSpec
 
 _SHOWN_REFUSALS = 10
@@ -48,8 +48,14 @@ def register(subparsers) -> None:
 
     shards = subparsers.add_parser("shards", help="feature shard tools")
     sub = shards.add_subparsers(dest="shards_command", required=True)
-    v = sub.add_parser("verify", help="check schema, row counts, checksums and NaN/Inf of a shard directory")
+    v = sub.add_parser(
+        "verify", help="check schema, row counts, checksums, NaN/Inf and the rows against the pose store of a shard directory"
+    )
     v.add_argument("directory")
+    v.add_argument(
+        "--poses", default=None, metavar="POSES.h5",
+        help="pose store the shards were rendered from (default: the one the index records, if found)",
+    )
     v.set_defaults(func=run_verify)
 
 
@@ -87,10 +93,18 @@ def run_render(args: argparse.Namespace) -> int:
 
 
 def run_verify(args: argparse.Namespace) -> int:
-    """Run `pose2clip shards verify`; 1 and one line per problem when any."""
-    problems = verify_shards(args.directory)
+    """Run `pose2clip shards verify`; 1 and one line per problem when any.
+
+    Without ``--poses`` the store recorded in the index is used when it is found; when it is
+    not, a note says so and only the shards themselves are checked.
+    """
+    poses = args.poses
+    if poses is None:
+        poses, note = recorded_pose_store(args.directory)
+        print(f"note: {note}", file=sys.stderr)
+    problems = verify_shards(args.directory, poses)
     for p in problems:
         print(f"problem: {p}", file=sys.stderr)
     if not problems:
-        print(f"{args.directory}: shards OK")
+        print(f"{args.directory}: shards OK" + (f" (rows match the pose store {poses})" if poses else ""))
     return 1 if problems else 0
