@@ -33,8 +33,7 @@ def test_loads_both_releases_back_to_the_canonical_motion(tmp_path, motion, vari
 
 
 def test_hands_are_read_from_their_columns(tmp_path, motion):
-    hands = motion.hand_pose.copy()
-    hands[:] = np.linspace(-0.3, 0.3, 90).reshape(30, 3)
+    hands = np.linspace(-0.3, 0.3, motion.hand_pose.size).reshape(motion.hand_pose.shape)  # every value distinct
     m = motion.take(np.arange(len(motion)))
     m.hand_pose = hands
     for variant in ("smplh", "smplx"):
@@ -162,7 +161,9 @@ def test_corrupt_member_of_a_compressed_archive(tmp_path, motion):
     path.write_bytes(bytes(data))
     with pytest.raises(PoseDataError) as info:
         load_amass(path)
-    assert info.value.path == str(path)
+    # the damaged member is named, and the damage is reported as such (not as, say, a bad shape)
+    assert info.value.path == str(path) and info.value.field == "poses", str(info.value)
+    assert "unreadable or truncated" in info.value.found
 
 
 def test_not_an_archive_and_missing_file(tmp_path):

@@ -15,6 +15,7 @@ from pose2clip.data.build import build_pose_store, scan_manifest
 from pose2clip.data.canonical import PoseSequence
 from pose2clip.data.generator import random_motion, write_amass_npz, write_amass_shape, write_motionx_npy
 from pose2clip.data.posefile import save_pose_file
+from pose2clip.data.split import split_of
 from pose2clip.data.store import PoseStore
 
 MANIFEST = """
@@ -128,13 +129,18 @@ def test_split_never_puts_one_sequence_on_both_sides(built):
     with PoseStore(out) as store:
         names = store.sequence_names
         assert len(set(names)) == len(names)  # one store sequence per recording
+        # each sequence's side is the manifest's rule applied to its name alone ([split] seed 1, 0.4)
+        assert store.sequence_splits == [split_of(name, 0.4, 1) for name in names]
+        assert set(store.sequence_splits) == {"train", "val"}
         row_split = store.split_of_rows()
         row_name = np.asarray(names, dtype=object)[store.sequence_id]
         rows = store.read()
-        for name in names:
-            assert len(set(row_split[row_name == name])) == 1, name
-        train, val = set(row_name[row_split == "train"]), set(row_name[row_split == "val"])
-        assert train and val and not train & val
+        # every row sits in one contiguous run of its sequence, in source-frame order (no rows of a
+        # recording filed under another sequence, so no recording's frames on both sides)
+        runs = np.flatnonzero(np.diff(store.sequence_id)) + 1
+        assert np.array_equal(store.sequence_id[np.r_[0, runs]], np.arange(len(names)))
+        for piece in np.split(rows["frame"], runs):
+            assert (np.diff(piece) > 0).all()
         # the same source frames never appear under two sequences
         keys = list(zip(row_name.tolist(), rows["frame"].tolist()))
         assert len(set(keys)) == len(keys)

@@ -13,7 +13,7 @@ from pose2clip.data.sources import load
 @pytest.fixture(scope="module")
 def motion():
     m = random_motion(30, seed=11, fps=30.0)
-    m.hand_pose[:] = np.linspace(-0.2, 0.2, 90).reshape(30, 3)
+    m.hand_pose[:] = np.linspace(-0.2, 0.2, m.hand_pose.size).reshape(m.hand_pose.shape)  # distinct per frame and joint
     m.betas[:] = np.linspace(-1, 1, 10)
     return m
 

@@ -1,5 +1,7 @@
 """Split by sequence: deterministic from a seed, stable under added files, segments for long takes."""
 
+from dataclasses import replace
+
 import numpy as np
 
 from pose2clip.data.generator import random_motion
@@ -16,10 +18,14 @@ def test_split_is_deterministic_and_depends_on_the_seed():
 
 
 def test_adding_sequences_does_not_move_others():
+    # Split whole collections (as a build does), not one name at a time: a split that looked at
+    # the others (ranks, quotas, positions in the list) would move sequences when files are added.
+    base = random_motion(3, seed=0)
     names = [f"seq{i}" for i in range(100)]
-    before = dict(zip(names, (split_of(n, 0.3, 7) for n in names)))
     more = names[:50] + [f"new{i}" for i in range(80)] + names[50:]
-    after = dict(zip(more, (split_of(n, 0.3, 7) for n in more)))
+    before = dict(zip(names, assign_splits([replace(base, sequence=n) for n in names], 0.3, 7)))
+    after = dict(zip(more, assign_splits([replace(base, sequence=n) for n in more], 0.3, 7)))
+    assert set(before.values()) == {"train", "val"}
     assert all(after[n] == before[n] for n in names)
 
 

@@ -15,6 +15,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pose2clip.data.asf_amc import asf_forward_kinematics, load_amc, read_amc, read_asf
+from pose2clip.data.canonical import surface_min_height
 from pose2clip.data.joint_maps import load_joint_map
 from pose2clip.data.posefile import load_pose_file
 from pose2clip.data.retarget import agreement_bound, body_scale, plan_retarget, retarget
@@ -55,6 +56,7 @@ def test_shipped_sample_is_what_the_converter_makes(shipped):
     [fresh] = load_amc(SAMPLE / "cmu/test.amc.gz")
     assert np.allclose(fresh.body_pose, shipped.body_pose, atol=1e-5)
     assert np.allclose(fresh.root_orient, shipped.root_orient, atol=1e-5)
+    assert np.allclose(fresh.transl, shipped.transl, atol=1e-5)  # the height above the ground too
 
 
 def test_retargeted_joints_agree_with_the_asf_skeleton(take, shipped):
@@ -89,5 +91,7 @@ def test_retargeted_joints_agree_with_the_asf_skeleton(take, shipped):
 def test_sample_stands_on_the_ground_facing_plus_z(shipped):
     forward = Rotation.from_rotvec(shipped.root_orient).apply([0, 0, 1])
     assert np.allclose(forward[:, 0], 0, atol=1e-4) and (forward[:, 2] > 0).all()
+    ground = surface_min_height(shipped.root_orient, shipped.body_pose) + shipped.transl[:, 1]
+    assert np.abs(ground).max() < 1e-4  # the lowest point of the body on y = 0, every frame
     pos, _ = forward_kinematics(shipped.root_orient, shipped.body_pose, shipped.transl)
     assert (pos[:, 15, 1] > pos[:, 0, 1] + 0.3).mean() > 0.99  # the head above the pelvis

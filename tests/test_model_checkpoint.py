@@ -36,6 +36,7 @@ def test_round_trip_is_bitwise(tmp_path):
     assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == ["config.json", "model.safetensors"]
     loaded = Pose2CLIP.from_pretrained(tmp_path / "ckpt")
     assert loaded.config == model.config
+    assert list(loaded.state_dict()) == list(model.state_dict())  # zip below would hide a missing tensor
     for (k, a), (k2, b) in zip(model.state_dict().items(), loaded.state_dict().items()):
         assert k == k2 and torch.equal(a, b)
     assert torch.equal(loaded.input_mean, model.input_mean) and torch.equal(loaded.input_std, model.input_std)

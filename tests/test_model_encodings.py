@@ -46,14 +46,14 @@ def test_amp15_bodies_compose_their_joints_consistently_with_forward_kinematics(
     _, glob = forward_kinematics(poses.root_orient, poses.body_pose)
     local = local_rotations(poses.root_orient.astype(np.float64), poses.body_pose.astype(np.float64))
     bodies = amp15_rotations(torch.from_numpy(local)).numpy()
-    covered = set()
+    covered = []
     for b, body in enumerate(AMP15_BODY_NAMES):
         joints = AMP15_SMPL_JOINTS[body]
-        covered.update(joints)
+        covered += joints
         parent = AMP15_PARENT_BODIES[body]
         parent_glob = np.eye(3) if parent is None else glob[:, joint_index(AMP15_SMPL_JOINTS[parent][-1])]
         assert np.allclose(parent_glob @ bodies[:, b], glob[:, joint_index(joints[-1])], atol=1e-9), body
-    assert covered == set(SMPL_JOINT_NAMES)  # every SMPL joint belongs to exactly one body
+    assert sorted(covered) == sorted(SMPL_JOINT_NAMES)  # every SMPL joint belongs to exactly one body
     x = encode_poses(poses, "amp15_euler")
     elbow = Rotation.from_rotvec(poses.body_pose[:, joint_index("right_elbow") - 1]).as_euler("xyz")
     assert np.allclose(x[:, 12:15], elbow, atol=1e-5)  # body 4: right_lower_arm

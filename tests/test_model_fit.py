@@ -74,7 +74,12 @@ def test_cosine_loss_and_per_view_targets_train(small_shards, tmp_path):
     summary = fit(small_shards, tmp_path, FitOptions(
         encoding="amp15_rot6d", hidden=[32], clusters=10, max_epochs=1, batch_size=64, loss="cosine",
         target="features", eval_poses=30, progress_bar=False))
-    assert np.isfinite(summary["best"]["val/cosine_all"]) and summary["parameters"] == 90 * 32 + 32 + 32 * 32 + 32
+    best = summary["best"]
+    assert np.isfinite(best["val/cosine_all"]) and summary["parameters"] == 90 * 32 + 32 + 32 * 32 + 32
+    # the cosine loss was the one trained and validated with: val/loss is 1 - val/cosine_all
+    # (an MSE would be unrelated to it)
+    assert best["val/loss"] == pytest.approx(1 - best["val/cosine_all"], abs=1e-5)
+    assert Pose2CLIP.from_pretrained(tmp_path / "best").config.target == "features"
 
 
 @pytest.mark.heavy

@@ -64,5 +64,6 @@ def test_random_text_tower_is_the_renderers_clip_model(tiny_clip):
 
     renderer_clip = ClipImageEncoder(tiny_clip, "random", device="cpu", seed=3).model
     ours = ClipTextTower.load(tiny_clip, "random", random_seed=3).model
+    assert list(ours.state_dict()) == list(renderer_clip.state_dict())  # zip below would hide missing ones
     for (name, a), (_, b) in zip(renderer_clip.state_dict().items(), ours.state_dict().items()):
         assert torch.equal(a, b), name
