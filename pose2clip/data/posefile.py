@@ -16,7 +16,6 @@ canonical frame, so that they flow into ``pose2clip data build`` like any other 
 from __future__ import annotations
 
 import os
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numpy as np
 
 from pose2clip.data.canonical import POSE_FIELDS, PoseSequence
 from pose2clip.data.errors import PoseDataError
+from pose2clip.data.npyio import read_npz
 
 SCHEMA = "pose2clip.posefile/1"
 
@@ -57,11 +57,7 @@ def save_pose_file(path: str | os.PathLike, sequences: Sequence[PoseSequence]) -
 def load_pose_file(path: str | os.PathLike) -> list[PoseSequence]:
     """Read a canonical pose file; raise PoseDataError naming the field on any problem."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise PoseDataError(str(path), "file", "a canonical pose .npz file", f"an unreadable file ({exc})") from exc
+    arrays = read_npz(path, "a canonical pose .npz file")
     schema = str(arrays.get("schema", ""))
     if schema != SCHEMA:
         raise PoseDataError(str(path), "schema", repr(SCHEMA), repr(schema) if schema else "no schema key")
