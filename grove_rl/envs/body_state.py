@@ -55,16 +55,9 @@ def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
 
 def quat_axis(quat: torch.Tensor, which: int) -> torch.Tensor:
     """Column ``which`` of the rotation matrices of ``quat`` (..., 4): a local axis in world frame."""
-    w, x, y, z = quat.unbind(-1)
-    if which == 0:
-        column = (1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y))
-    elif which == 1:
-        column = (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x))
-    elif which == 2:
-        column = (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
-    else:
+    if which not in (0, 1, 2):
         raise ValueError(f"axis must be 0, 1 or 2, got {which}")
-    return torch.stack(column, dim=-1)
+    return quat_to_matrix(quat)[..., :, which]
 
 
 def rotate_to_local(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:

@@ -12,11 +12,11 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import torch
 from safetensors.torch import load_file, save_file
 
 from grove_rl.ppo.agent import ActorCritic
 from grove_rl.ppo.config import PPOConfig
+from pose2clip.atomic import atomic_path
 
 FORMAT = "grove_rl.policy"
 VERSION = 1
@@ -33,11 +33,10 @@ def save_policy(directory: Path, agent: ActorCritic, config: PPOConfig, obs_dim:
         "global_step": global_step, "ppo": asdict(config),
     }
     tensors = {k: v.detach().cpu().contiguous() for k, v in agent.state_dict().items()}
-    tmp_model, tmp_config = directory / "model.safetensors.tmp", directory / "config.json.tmp"
-    save_file(tensors, str(tmp_model))
-    tmp_config.write_text(json.dumps(meta, indent=2))
-    tmp_model.replace(directory / "model.safetensors")
-    tmp_config.replace(directory / "config.json")
+    # The model is renamed first (the inner block ends first), then the config.
+    with atomic_path(directory / "config.json") as tmp_config, atomic_path(directory / "model.safetensors") as tmp_model:
+        save_file(tensors, str(tmp_model))
+        tmp_config.write_text(json.dumps(meta, indent=2))
 
 
 def load_policy(directory: Path) -> tuple[ActorCritic, dict[str, Any]]:

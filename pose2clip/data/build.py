@@ -40,6 +40,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from pose2clip import __version__
+from pose2clip.atomic import write_text_atomic
 from pose2clip.data.amass import read_amass
 from pose2clip.data.canonical import PoseSequence
 from pose2clip.data.downsample import deduplicate, downsample
@@ -173,9 +174,7 @@ def _build_file(job: tuple[FileTask, Path | None]) -> tuple[dict, list[PoseSeque
     if key:
         if seqs:
             save_pose_file(cache / f"{key}.npz", seqs)
-        tmp = cache / f"{key}.json.tmp"
-        tmp.write_text(json.dumps(entry))
-        os.replace(tmp, cache / f"{key}.json")
+        write_text_atomic(cache / f"{key}.json", json.dumps(entry))
     return entry | {"cached": False}, seqs
 
 

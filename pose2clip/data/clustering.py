@@ -25,6 +25,9 @@ import h5py
 import numpy as np
 from sklearn.cluster import KMeans, MiniBatchKMeans
 
+from pose2clip.atomic import atomic_path
+from pose2clip.data.h5attrs import attr_value
+
 CLUSTERS_SCHEMA = "pose2clip.clusters/1"
 MINIBATCH_ABOVE = 50_000
 STD_FLOOR = 1e-6
@@ -114,20 +117,14 @@ def cluster_encodings(
 def save_clusters(path: str | os.PathLike, result: ClusterResult, encoding: str, shards: list[dict]) -> Path:
     """Write a clusters file atomically; ``shards`` are the index entries it was computed from."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs.update(
-                schema=CLUSTERS_SCHEMA, encoding=encoding, k=result.k, seed=result.seed,
-                inertia=result.inertia, algorithm=result.algorithm,
-                shards=json.dumps([{"file": s["file"], "sha256": s["sha256"]} for s in shards]),
-            )
-            for name in ("labels", "train", "centres", "mean", "std"):
-                f.create_dataset(name, data=getattr(result, name))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs.update(
+            schema=CLUSTERS_SCHEMA, encoding=encoding, k=result.k, seed=result.seed,
+            inertia=result.inertia, algorithm=result.algorithm,
+            shards=json.dumps([{"file": s["file"], "sha256": s["sha256"]} for s in shards]),
+        )
+        for name in ("labels", "train", "centres", "mean", "std"):
+            f.create_dataset(name, data=getattr(result, name))
     return path
 
 
@@ -141,7 +138,7 @@ def load_clusters(path: str | os.PathLike) -> tuple[ClusterResult, dict]:
     with f:
         if f.attrs.get("schema") != CLUSTERS_SCHEMA:
             raise ValueError(f"{path}: field 'schema': expected {CLUSTERS_SCHEMA!r}, found {f.attrs.get('schema')!r}")
-        attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
+        attrs = {k: attr_value(v) for k, v in f.attrs.items()}
         attrs["shards"] = json.loads(attrs["shards"])
         result = ClusterResult(
             labels=f["labels"][:], train=f["train"][:], centres=f["centres"][:], mean=f["mean"][:],

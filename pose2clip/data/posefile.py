@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pose2clip.atomic import atomic_path
 from pose2clip.data.canonical import POSE_FIELDS, PoseSequence
 from pose2clip.data.errors import PoseDataError
 from pose2clip.data.npyio import read_npz
@@ -48,9 +49,8 @@ def save_pose_file(path: str | os.PathLike, sequences: Sequence[PoseSequence]) -
     arrays["fps"] = np.array([s.fps for s in sequences], np.float32)
     arrays["schema"] = np.array(SCHEMA)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".tmp.npz") as tmp:  # numpy adds ".npz" to names without it
+        np.savez_compressed(tmp, **arrays)
     return path
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from pose2clip.atomic import atomic_path, write_text_atomic
 from pose2clip.data.canonical import POSE_FIELDS
 
 SHARD_SCHEMA = "pose2clip.shard/1"
@@ -75,23 +76,17 @@ def write_shard(
     if bad:
         raise ValueError(f"shard fields {bad} do not have {n} rows like the features")
     final = directory / shard_name(index)
-    tmp = final.with_name(final.name + ".tmp")
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["schema"] = SHARD_SCHEMA
-            f.attrs["shard_index"] = index
-            for key, value in attrs.items():
-                f.attrs[key] = value if isinstance(value, (str, int, float)) else json.dumps(value)
-            for key in ROW_FIELDS:
-                f.create_dataset(key, data=np.asarray(rows[key]))
-            for key in STRING_FIELDS:
-                f.create_dataset(key, data=[str(s) for s in rows[key]], dtype=h5py.string_dtype())
-            f.create_dataset("features", data=np.asarray(features, np.float32))
-            f.create_dataset("features_mean", data=np.asarray(features, np.float32).mean(axis=1))
-        os.replace(tmp, final)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(final) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["schema"] = SHARD_SCHEMA
+        f.attrs["shard_index"] = index
+        for key, value in attrs.items():
+            f.attrs[key] = value if isinstance(value, (str, int, float)) else json.dumps(value)
+        for key in ROW_FIELDS:
+            f.create_dataset(key, data=np.asarray(rows[key]))
+        for key in STRING_FIELDS:
+            f.create_dataset(key, data=[str(s) for s in rows[key]], dtype=h5py.string_dtype())
+        f.create_dataset("features", data=np.asarray(features, np.float32))
+        f.create_dataset("features_mean", data=np.asarray(features, np.float32).mean(axis=1))
     return {"file": final.name, "rows": n, "sha256": file_sha256(final)}
 
 
@@ -110,9 +105,7 @@ def write_index(directory: str | os.PathLike, index: dict) -> None:
     """Rewrite index.json atomically (shards sorted by file name)."""
     path = Path(directory) / INDEX_NAME
     index = dict(index, schema=INDEX_SCHEMA, shards=sorted(index["shards"], key=lambda s: s["file"]))
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(index, indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(index, indent=1, sort_keys=True))
 
 
 def iter_shards(directory: str | os.PathLike) -> Iterator[h5py.File]:

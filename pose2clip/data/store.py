@@ -200,9 +200,9 @@ class PoseStore:
         if schema != SCHEMA:
             raise PoseDataError(str(self.path), "schema", repr(SCHEMA), repr(schema))
         seqs = self._file["sequences"]
-        self.sequence_names = [s.decode() if isinstance(s, bytes) else s for s in seqs["name"][...]]
-        self.sequence_sources = [s.decode() if isinstance(s, bytes) else s for s in seqs["source"][...]]
-        self.sequence_splits = [s.decode() if isinstance(s, bytes) else s for s in seqs["split"][...]]
+        self.sequence_names: list[str] = seqs["name"].asstr()[...].tolist()
+        self.sequence_sources: list[str] = seqs["source"].asstr()[...].tolist()
+        self.sequence_splits: list[str] = seqs["split"].asstr()[...].tolist()
         self.sequence_fps = seqs["fps"][...]
         self.sequence_id = self._file["poses/sequence_id"][...]
 

@@ -14,6 +14,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from pose2clip.atomic import atomic_path
 from pose2clip.model.config import CheckpointError, Pose2CLIPConfig
 
 CONFIG_NAME = "config.json"
@@ -45,13 +46,11 @@ def save_checkpoint(directory: str | os.PathLike, config: Pose2CLIPConfig, state
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    tmp_weights = directory / (WEIGHTS_NAME + ".tmp")
-    tmp_config = directory / (CONFIG_NAME + ".tmp")
-    save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, str(tmp_weights),
-              metadata={"format": "pt", "schema": config.schema})
-    tmp_config.write_text(config.to_json())
-    os.replace(tmp_weights, directory / WEIGHTS_NAME)
-    os.replace(tmp_config, directory / CONFIG_NAME)
+    # The weights are renamed first (the inner block ends first), then the config.
+    with atomic_path(directory / CONFIG_NAME) as tmp_config, atomic_path(directory / WEIGHTS_NAME) as tmp_weights:
+        save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, str(tmp_weights),
+                  metadata={"format": "pt", "schema": config.schema})
+        tmp_config.write_text(config.to_json())
     return directory
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from pose2clip.data.canonical import POSE_FIELDS
 from pose2clip.data.encodings import encode_poses
+from pose2clip.data.h5attrs import attr_value
 from pose2clip.data.shards import SHARD_SCHEMA, read_index
 
 #: Shard attributes that must agree across shards (features from different CLIP models
@@ -23,10 +24,6 @@ CLIP_ATTRS = ("clip_model", "clip_pretrained")
 
 class ShardError(ValueError):
     """A shard directory that cannot be trained on: names the file, the field and the problem."""
-
-
-def _attr(value: object) -> object:
-    return value.decode() if isinstance(value, bytes) else (value.item() if hasattr(value, "item") else value)
 
 
 class ShardSet:
@@ -72,7 +69,7 @@ class ShardSet:
         except (OSError, FileNotFoundError) as err:
             raise ShardError(f"{path}: expected a finished HDF5 shard, could not open it ({err})") from None
         with f:
-            schema = _attr(f.attrs.get("schema"))
+            schema = attr_value(f.attrs.get("schema"))
             if schema != SHARD_SCHEMA:
                 raise ShardError(f"{path}: field 'schema': expected {SHARD_SCHEMA!r}, found {schema!r}")
             for key in (*POSE_FIELDS, "root_height", "split", "sequence_id", "features", "features_mean"):
@@ -87,8 +84,8 @@ class ShardSet:
                                  f"found {features.shape}")
             return {
                 "rows": int(features.shape[0]), "num_views": int(features.shape[1]),
-                "feature_dim": int(features.shape[2]), **{key: _attr(f.attrs[key]) for key in CLIP_ATTRS},
-                "clip_random_seed": _attr(f.attrs["clip_random_seed"]) if "clip_random_seed" in f.attrs else None,
+                "feature_dim": int(features.shape[2]), **{key: attr_value(f.attrs[key]) for key in CLIP_ATTRS},
+                "clip_random_seed": attr_value(f.attrs["clip_random_seed"]) if "clip_random_seed" in f.attrs else None,
             }
 
     def __len__(self) -> int:

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from pose2clip import __version__
+from pose2clip.atomic import write_text_atomic
 from pose2clip.data.canonical import POSE_FIELDS
 from pose2clip.data.shards import file_sha256, read_index, shard_name, write_index, write_shard
 from pose2clip.data.store import PoseStore
@@ -256,9 +257,8 @@ def _refusal_report(store: PoseStore, refusals: list[Refusal]) -> list[dict]:
 
 
 def _write_json(path: Path, value) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(value, indent=1))
-    os.replace(tmp, path)
+    """Replace ``path`` with ``value`` as indented JSON, atomically."""
+    write_text_atomic(path, json.dumps(value, indent=1))
 
 
 def _progress(total: int, enabled: bool):
