@@ -31,6 +31,7 @@ def run_demo(
 ) -> dict:
     """Run data build -> render + encode -> fit -> reload on a manifest; return each stage's summary."""
     from pose2clip.data.build import build_pose_store
+    from pose2clip.data.store import PoseStore
     from pose2clip.model.fit import fit
     from pose2clip.model.network import Pose2CLIP
     from pose2clip.model.options import FitOptions
@@ -64,7 +65,7 @@ def run_demo(
     _print_stage("3. Pose2CLIP training", summary["fit"])
 
     model = Pose2CLIP.from_pretrained(fitted["best_dir"])
-    with _store(poses) as store:
+    with PoseStore(poses) as store:
         rows = store.read(np.arange(min(4, len(store))))
     features = model.encode(rows)
     summary["model"] = {"parameters": model.num_parameters(), "encoded": list(features.shape),
@@ -72,12 +73,6 @@ def run_demo(
     _print_stage("4. reloaded checkpoint, poses -> CLIP space", summary["model"])
     (out / "demo_summary.json").write_text(json.dumps(summary, indent=1, default=str))
     return summary
-
-
-def _store(path: Path):
-    from pose2clip.data.store import PoseStore
-
-    return PoseStore(path)
 
 
 def _print_stage(title: str, info: dict) -> None:
