@@ -1,9 +1,9 @@
-"""N copies of one MuJoCo model stepped together with ``mujoco.rollout``, as a gymnasium VectorEnv.
+"""N copies of one MuJoCo model stepped together, as a gymnasium VectorEnv.
 
-One compiled model, one physics state row per environment; each ``step`` hands every row to
-``mujoco.rollout`` (a C++ thread pool) for ``frame_skip`` physics steps. The per-body state is
-read from a block of frame sensors appended to the model, so no Python loop over
-environments runs per step.
+One compiled model, one physics state row per environment, held by a physics backend
+(``grove_rl.envs.physics``; by default ``mujoco.rollout`` on a C++ thread pool) that steps every
+row ``frame_skip`` physics steps per environment step. The per-body state is read from a block
+of frame sensors appended to the model, so no Python loop over environments runs per step.
 
 Timing of the body state: MuJoCo evaluates sensors at the start of each physics step, so the
 body state after an environment step is the one of its last physics substep (``timestep``
@@ -17,23 +17,20 @@ last step, the first observation of the next episode, and the last observation i
 
 from __future__ import annotations
 
-import os
 from typing import Any, Callable
 
 import gymnasium
 import mujoco
-import mujoco.rollout
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from grove_rl.envs.body_state import BodyState
 from grove_rl.envs.embodiment import SENSOR_WIDTH, BodyArrays, Embodiment
+from grove_rl.envs.physics import MujocoPhysics, PhysicsBackend
 
 #: A reward computed batched from the state: ``(state, action (N, nu)) -> reward (N,)``.
 RewardFn = Callable[[BodyState, torch.Tensor], torch.Tensor]
-
-_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
 class BatchedMujocoEnv(VectorEnv):
@@ -47,8 +44,10 @@ class BatchedMujocoEnv(VectorEnv):
             whatever ``reward_fn`` is (``None``: same as ``reward_fn``).
         max_episode_steps: episodes are truncated after this many steps (``None``: the
             embodiment's ``episode_steps``).
-        nthread: rollout threads (``None``: one per CPU core, at most ``num_envs``; none, i.e.
-            the calling thread, for a single environment or a single core).
+        nthread: rollout threads of the default backend (``None``: one per CPU core, at most
+            ``num_envs``; none, i.e. the calling thread, for a single environment or a single core).
+        physics: the physics backend (``None``: :class:`MujocoPhysics` on ``embodiment.build_model()``);
+            its ``num_envs`` and ``frame_skip`` must match. See ``grove_rl.envs.physics``.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
@@ -61,6 +60,7 @@ class BatchedMujocoEnv(VectorEnv):
         expert_fn: RewardFn | None = None,
         max_episode_steps: int | None = None,
         nthread: int | None = None,
+        physics: PhysicsBackend | None = None,
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -73,27 +73,21 @@ class BatchedMujocoEnv(VectorEnv):
         self.reward_fn = reward_fn
         self.expert_fn = expert_fn if expert_fn is not None else reward_fn
         self.max_episode_steps = max_episode_steps
-        self.model, self._sensor_adr = embodiment.build_model()
+        if physics is None:
+            physics = MujocoPhysics(embodiment.build_model()[0], num_envs, embodiment.frame_skip, nthread)
+        elif nthread is not None:
+            raise ValueError("nthread is set on the physics backend when one is given, not on the env")
+        if physics.num_envs != num_envs or physics.frame_skip != embodiment.frame_skip:
+            raise ValueError(f"physics backend has {physics.num_envs} rows and frame_skip {physics.frame_skip}; "
+                             f"the env needs {num_envs} and {embodiment.name}'s {embodiment.frame_skip}")
+        self.physics = physics
+        self.model = physics.model
+        self.nthread = physics.nthread
+        self._sensor_adr = embodiment.sensor_address(self.model)
         self.dt = self.model.opt.timestep * embodiment.frame_skip
         self._ctrl_offset, self._ctrl_scale = embodiment.control_map(self.model)
         self._init_qpos = self._initial_qpos()
         self._noisy_qpos = self._joint_qpos_mask()
-        self.nthread = self._default_threads(num_envs) if nthread is None else nthread
-        self._rollout = mujoco.rollout.Rollout(nthread=self.nthread)
-        self._models = [self.model] * num_envs  # rollout's unchecked path takes one model per row
-        self._datas = [mujoco.MjData(self.model) for _ in range(max(1, self.nthread))]
-        self._scratch = mujoco.MjData(self.model)
-
-        m, k = self.model, embodiment.frame_skip
-        self._nstate = mujoco.mj_stateSize(m, _STATE_SPEC)
-        self._state = np.zeros((num_envs, self._nstate))
-        self._control = np.zeros((num_envs, k, m.nu))
-        self._traj_state = np.zeros((num_envs, k, self._nstate))
-        self._traj_sensor = np.zeros((num_envs, k, m.nsensordata))
-        self._sensors = np.zeros((num_envs, m.nsensordata))
-        self._qpos_slice = slice(1, 1 + m.nq)  # FULLPHYSICS layout: time, qpos, qvel, act, ...
-        self._qvel_slice = slice(1 + m.nq, 1 + m.nq + m.nv)
-        self._check_state_layout()
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._episode_return = np.zeros(num_envs)
         self._episode_expert = np.zeros(num_envs)
@@ -101,44 +95,29 @@ class BatchedMujocoEnv(VectorEnv):
 
         obs_dim = self.observe().shape[1]
         self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
-        self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (m.nu,), np.float32)
+        self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.model.nu,), np.float32)
         self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
-
-    def _check_state_layout(self) -> None:
-        """Guard against a MuJoCo release that orders ``mjSTATE_FULLPHYSICS`` differently."""
-        m, d = self.model, self._scratch
-        d.qpos[:], d.qvel[:] = np.arange(m.nq) + 1.0, -np.arange(m.nv) - 1.0
-        row = np.zeros(self._nstate)
-        mujoco.mj_getState(m, d, row, _STATE_SPEC)
-        if not (np.array_equal(row[self._qpos_slice], d.qpos) and np.array_equal(row[self._qvel_slice], d.qvel)):
-            raise RuntimeError(f"mujoco {mujoco.__version__}: unexpected mjSTATE_FULLPHYSICS layout")
-        mujoco.mj_resetData(m, d)
-
-    @staticmethod
-    def _default_threads(num_envs: int) -> int:
-        threads = min(os.cpu_count() or 1, num_envs)
-        return threads if threads > 1 else 0
 
     # ----------------------------------------------------------------- state views
     @property
     def qpos(self) -> np.ndarray:
         """Generalised positions (N, nq) of the current states."""
-        return self._state[:, self._qpos_slice]
+        return self.physics.qpos
 
     @property
     def qvel(self) -> np.ndarray:
         """Generalised velocities (N, nv) of the current states."""
-        return self._state[:, self._qvel_slice]
+        return self.physics.qvel
 
     @property
     def physics_state(self) -> np.ndarray:
         """MuJoCo ``mjSTATE_FULLPHYSICS`` state rows (N, nstate), for rendering or inspection."""
-        return self._state
+        return self.physics.physics_state
 
     def _body_arrays(self) -> BodyArrays:
         nbody = len(self.embodiment.body_names)
-        block = self._sensors[:, self._sensor_adr : self._sensor_adr + SENSOR_WIDTH * nbody]
+        block = self.physics.sensordata[:, self._sensor_adr : self._sensor_adr + SENSOR_WIDTH * nbody]
         block = block.reshape(self.num_envs, nbody, SENSOR_WIDTH)
         return BodyArrays(pos=block[..., 0:3], quat=block[..., 3:7], lin_vel=block[..., 7:10], ang_vel=block[..., 10:13])
 
@@ -187,17 +166,11 @@ class BatchedMujocoEnv(VectorEnv):
 
         Its body state is evaluated at once; its episode counters are left alone.
         """
-        m, d = self.model, self._scratch
         qpos = np.asarray(qpos, dtype=np.float64)
-        if qpos.shape != (m.nq,):
-            raise ValueError(f"qpos must have shape ({m.nq},), got {qpos.shape}")
-        mujoco.mj_resetData(m, d)
-        d.qpos[:] = qpos
-        d.qvel[:] = 0.0 if qvel is None else qvel
-        mujoco.mj_normalizeQuat(m, d.qpos)
-        mujoco.mj_forward(m, d)
-        mujoco.mj_getState(m, d, self._state[row], _STATE_SPEC)
-        self._sensors[row] = d.sensordata
+        if qpos.shape != (self.model.nq,):
+            raise ValueError(f"qpos must have shape ({self.model.nq},), got {qpos.shape}")
+        qvel = np.zeros(self.model.nv) if qvel is None else np.asarray(qvel, dtype=np.float64)
+        self.physics.set_rows(np.array([row]), qpos[None], qvel[None])
 
     def _reset_rows(self, rows: np.ndarray) -> None:
         """Draw fresh initial states for the environments ``rows``."""
@@ -226,21 +199,14 @@ class BatchedMujocoEnv(VectorEnv):
         if actions.shape != (self.num_envs, self.model.nu):
             raise ValueError(f"actions must have shape {(self.num_envs, self.model.nu)}, got {actions.shape}")
         actions = np.clip(actions, -1.0, 1.0)
-        self._control[:] = (self._ctrl_offset + self._ctrl_scale * actions)[:, None, :]
-        self._rollout.rollout(
-            self._models, self._datas, self._state, self._control,
-            control_spec=mujoco.mjtState.mjSTATE_CTRL.value, skip_checks=True,
-            nstep=self.embodiment.frame_skip, state=self._traj_state, sensordata=self._traj_sensor,
-        )
-        self._state[:] = self._traj_state[:, -1]
-        self._sensors[:] = self._traj_sensor[:, -1]
+        self.physics.step(self._ctrl_offset + self._ctrl_scale * actions)
         self._steps += 1
 
         state = self.body_state()
         action_t = torch.from_numpy(actions.astype(np.float32))
         reward = self._evaluate(self.reward_fn, state, action_t)
         expert = reward if self.expert_fn is self.reward_fn else self._evaluate(self.expert_fn, state, action_t)
-        unstable = ~np.isfinite(self._state).all(axis=1)
+        unstable = ~np.isfinite(self.physics.physics_state).all(axis=1)
         reward[unstable], expert[unstable] = 0.0, 0.0
         terminated = self.embodiment.is_fallen(self.qpos, self._body_arrays()) | unstable
         truncated = (self._steps >= self.max_episode_steps) & ~terminated
@@ -279,7 +245,6 @@ class BatchedMujocoEnv(VectorEnv):
         return obs, reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:
-        """Stop the rollout thread pool."""
-        if getattr(self, "_rollout", None) is not None:
-            self._rollout.close()
-            self._rollout = None
+        """Release the physics backend (its threads or device)."""
+        if getattr(self, "physics", None) is not None:
+            self.physics.close()

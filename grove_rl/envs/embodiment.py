@@ -26,6 +26,10 @@ _BODY_SENSORS = (
 )
 
 
+def _sensor_name(body: str, sensor_type: mujoco.mjtSensor) -> str:
+    return f"grove_{body}_{int(sensor_type)}"
+
+
 @dataclass(frozen=True)
 class BodyArrays:
     """Numpy view of the per-body state of N environments (world frame; see ``body_state``)."""
@@ -104,7 +108,7 @@ class Embodiment:
         for name in self.body_names:
             for sensor_type in _BODY_SENSORS:
                 spec.add_sensor(
-                    name=f"grove_{name}_{int(sensor_type)}",
+                    name=_sensor_name(name, sensor_type),
                     type=sensor_type,
                     objtype=mujoco.mjtObj.mjOBJ_XBODY,  # the body frame, not its inertial frame
                     objname=name,
@@ -113,6 +117,14 @@ class Embodiment:
         if model.nsensordata - before != SENSOR_WIDTH * len(self.body_names):
             raise RuntimeError(f"{self.name}: unexpected sensor block size {model.nsensordata - before}")
         return model, before
+
+    def sensor_address(self, model: mujoco.MjModel) -> int:
+        """Where the body sensor block of a model from :meth:`build_model` starts in ``sensordata``."""
+        name = _sensor_name(self.body_names[0], _BODY_SENSORS[0])
+        try:
+            return int(model.sensor(name).adr[0])
+        except KeyError:
+            raise ValueError(f"{self.name}: the model has no body sensor {name!r}; build it with build_model()") from None
 
     def control_map(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
         """Offset and scale (each (nu,)) mapping actions in [-1, 1] to actuator controls."""
