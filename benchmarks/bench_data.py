@@ -16,6 +16,7 @@ is shown (other jobs share the CPUs). Prints frames per second (source frames re
 frames written) and an estimate for the paper's 1.7 M-frame mix.
 
     .venv/bin/python benchmarks/bench_data.py [--files 20] [--frames-per-file 12000]
+    .venv/bin/python benchmarks/bench_data.py --smoke  # 4 files of 600 frames, one run each (seconds; for tests)
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 RATE = 5
+SMOKE = {"files": 4, "frames_per_file": 600, "repeat": 1}  # --smoke: every configuration, tiny files
 DEDUP_DEG = 1.0
 PAPER_FRAMES = 1_703_901  # Table A3, after downsampling
 MANIFEST = """schema = "pose2clip.manifest/1"
@@ -133,8 +135,13 @@ def main() -> None:
     parser.add_argument("--frames-per-file", type=int, default=12000)
     parser.add_argument("--skip-naive", action="store_true")
     parser.add_argument("--repeat", type=int, default=2, help="runs per configuration; the fastest is shown")
+    parser.add_argument("--smoke", action="store_true",
+                        help=f"tiny sizes ({SMOKE}): checks that the benchmark runs, figures meaningless")
     parser.add_argument("--one", nargs=3, metavar=("DIR", "MODE", "DEDUP"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.smoke:  # the smoke sizes, unless given on the command line
+        parser.set_defaults(**SMOKE)
+        args = parser.parse_args()
     if args.one:
         print(json.dumps(run_one(Path(args.one[0]), args.one[1], float(args.one[2]))))
         return

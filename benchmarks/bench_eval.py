@@ -11,7 +11,8 @@ speed-up over each render-based method measured in the same run (whole matrix, a
 side alone: a render method's matrix time less its text encoding, against ``Pose2CLIP.encode``
 of the same poses timed alone).
 
-Run: ``.venv/bin/python benchmarks/bench_eval.py [--poses 8] [--repeat 3] [--clip-model ViT-B-32] [--threads N]``.
+Run: ``.venv/bin/python benchmarks/bench_eval.py [--poses 8] [--repeat 3] [--clip-model ViT-B-32] [--threads N]``;
+``--smoke``: 2 poses x 3 texts, 64 px views, one run, one thread (seconds; checks that it runs, for tests).
 """
 
 from __future__ import annotations
@@ -29,11 +30,13 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 from bench_render import machine  # noqa: E402  (the render benchmark's machine line: CPU, cores, GPU)
 
 RENDER_METHODS = ("sim_render", "image_prompt", "text_prompt", "vlm_rm", "hq_render")
+SMOKE = {"poses": 2, "texts": 3, "repeat": 1, "image_size": 64, "threads": 1}  # --smoke: every method, tiny sizes
 
 
-def timed_methods(n_poses: int, repeat: int, clip_model: str, image_size: int) -> dict:
+def timed_methods(n_poses: int, repeat: int, clip_model: str, image_size: int, n_texts: int | None = None) -> dict:
     """Seconds of each method's matrix (the best of ``repeat`` cold runs), of encoding the texts alone and of
-    ``Pose2CLIP.encode`` of the poses alone; every run's seconds under ``runs``."""
+    ``Pose2CLIP.encode`` of the poses alone; every run's seconds under ``runs``. ``n_texts``: the first texts of
+    the shipped set only (None: all)."""
     import numpy as np
 
     from pose2clip.eval.evalset import load_eval_poses, load_texts, shipped_eval_set
@@ -51,7 +54,7 @@ def timed_methods(n_poses: int, repeat: int, clip_model: str, image_size: int) -
     every = load_eval_poses(poses_file)
     pick = np.linspace(0, len(every) - 1, n_poses).round().astype(int)  # spread over key poses and CMU frames
     poses = {k: v[pick] for k, v in every.poses.items()}
-    texts = load_texts(texts_file).texts
+    texts = load_texts(texts_file).texts[:n_texts]
     clip = SharedClip(ClipOptions(model=clip_model, pretrained="random"))
     with tempfile.TemporaryDirectory() as tmp:
         config = Pose2CLIPConfig(hidden=[256, 1024], output_dim=clip.dim, clip_model=clip.image.model_name,
@@ -125,14 +128,20 @@ def main() -> None:
     parser.add_argument("--clip-model", default="ViT-B-32", help="open_clip model (random weights)")
     parser.add_argument("--image-size", type=int, default=224, help="view size in pixels")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--texts", type=int, default=None, help="the first N texts of the shipped set (default: all)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--smoke", action="store_true",
+                        help=f"tiny sizes ({SMOKE}): checks that the benchmark runs, figures meaningless")
     args = parser.parse_args()
+    if args.smoke:  # the smoke sizes, unless given on the command line
+        parser.set_defaults(**SMOKE)
+        args = parser.parse_args()
     import torch
 
     if args.threads:
         torch.set_num_threads(args.threads)
     print("machine:", machine(), f"; torch {torch.get_num_threads()} thread(s)")
-    result = timed_methods(args.poses, args.repeat, args.clip_model, args.image_size)
+    result = timed_methods(args.poses, args.repeat, args.clip_model, args.image_size, args.texts)
     rows = report(result)
     if args.json:
         args.json.write_text(json.dumps({"machine": machine(), **result, "rows": rows}, indent=1))

@@ -20,6 +20,7 @@ One run prints, each next to the naive way measured in the same run:
 
     .venv/bin/python benchmarks/bench_model.py [--kmeans-points 1700000] [--threads 1]
     .venv/bin/python benchmarks/bench_model.py --skip render training kmeans encodings  # inference only
+    .venv/bin/python benchmarks/bench_model.py --smoke  # every part at tiny sizes (seconds; for tests)
 """
 
 from __future__ import annotations
@@ -32,9 +33,41 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
+
+from pose2clip.model.clustering import MINIBATCH_ABOVE
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How much each part measures; ``--smoke`` shrinks them all (same code, tiny sizes)."""
+
+    min_seconds: float = 1.0  # per inference rate
+    render_repeats: int = 3
+    train_sequences: int = 400
+    train_frames: int = 50
+    train_batches: int = 40
+    train_clusters: int = 100
+    step_seconds: float = 3.0  # per training-step rate
+    kmeans_points: int = 1_700_000
+    kmeans_subset: int = 100_000  # points for the full-batch comparison
+    kmeans_k: int = 500
+    encoding_sequences: int = 300
+    encoding_epochs: int = 30
+    encoding_epoch_length: int = 2048
+    encoding_eval_poses: int = 400
+    encoding_clusters: int = 50
+    encoding_seeds: tuple[int, ...] = (1, 2)
+
+
+# k-means above MINIBATCH_ABOVE points, so the smoke run takes the shipped MiniBatchKMeans path too.
+SMOKE = Sizes(min_seconds=0.05, render_repeats=1, train_sequences=20, train_frames=10, train_batches=2,
+              train_clusters=10, step_seconds=0.1, kmeans_points=MINIBATCH_ABOVE + 5000, kmeans_subset=2000,
+              kmeans_k=20, encoding_sequences=20, encoding_epochs=1, encoding_epoch_length=128,
+              encoding_eval_poses=40, encoding_clusters=5, encoding_seeds=(1,))
 
 
 def machine() -> str:
@@ -56,9 +89,10 @@ def rate(fn, items: int, min_seconds: float = 1.0, warmup: int = 2) -> float:
     return count * items / elapsed
 
 
-def bench_inference() -> dict:
+def bench_inference(min_seconds: float = 1.0) -> dict:
     """Poses/s of ``Pose2CLIP.encode`` at batch 1, 64 and 4096: from pre-encoded arrays, from
-    canonical poses (the torch encoding path included), the encoding alone, and one plain pass."""
+    canonical poses (the torch encoding path included), the encoding alone, and one plain pass;
+    each rate measured for at least ``min_seconds``."""
     from pose2clip.model.encodings import encode_poses_torch
     from pose2clip.testing.generator import random_poses
     from pose2clip.model.config import Pose2CLIPConfig
@@ -71,11 +105,11 @@ def bench_inference() -> dict:
     with torch.inference_mode():
         for batch in (1, 64, 4096):
             some = {k: v[:batch] for k, v in poses.items()}
-            out[f"mlp_batch{batch}_poses_per_s"] = rate(lambda b=batch: model.encode(x[:b]), batch)
-            out[f"from_poses_batch{batch}_poses_per_s"] = rate(lambda p=some: model.encode(p), batch)
+            out[f"mlp_batch{batch}_poses_per_s"] = rate(lambda b=batch: model.encode(x[:b]), batch, min_seconds)
+            out[f"from_poses_batch{batch}_poses_per_s"] = rate(lambda p=some: model.encode(p), batch, min_seconds)
             out[f"encoding_only_batch{batch}_poses_per_s"] = rate(
-                lambda p=some: encode_poses_torch(p, "smpl24_euler_height"), batch)
-        out["naive_single_pass_batch4096_poses_per_s"] = rate(lambda: model(x), 4096)
+                lambda p=some: encode_poses_torch(p, "smpl24_euler_height"), batch, min_seconds)
+        out["naive_single_pass_batch4096_poses_per_s"] = rate(lambda: model(x), 4096, min_seconds)
     return out
 
 
@@ -118,7 +152,9 @@ class ItemByItem(torch.utils.data.Dataset):
         return self.inner[i]
 
 
-def bench_training(work: Path, sequences: int, frames: int) -> dict:
+def bench_training(work: Path, sequences: int, frames: int, batches: int = 40, clusters: int = 100,
+                   step_seconds: float = 3.0) -> dict:
+    """Samples/s of the data loader (in memory, streamed, item by item) and of one training step."""
     from pose2clip.model.datamodule import DataOptions, ShardDataModule
     from pose2clip.model.network import Pose2CLIP
     from pose2clip.model.config import Pose2CLIPConfig
@@ -126,9 +162,8 @@ def bench_training(work: Path, sequences: int, frames: int) -> dict:
     from pose2clip.testing.synthetic import write_synthetic_shards
 
     shards = write_synthetic_shards(work / "shards", sequences=sequences, frames=frames, shard_rows=5000)
-    cpath, _ = ensure_clusters(shards, "smpl24_euler_height", 100)
+    cpath, _ = ensure_clusters(shards, "smpl24_euler_height", clusters)
     out = {}
-    batches = 40
     for name, budget in (("in_memory", 1 << 34), ("streamed", 0)):
         dm = ShardDataModule(shards, DataOptions("smpl24_euler_height", str(cpath), batch_size=512,
                                                  epoch_length=512 * batches, memory_budget_bytes=budget))
@@ -152,7 +187,7 @@ def bench_training(work: Path, sequences: int, frames: int) -> dict:
                 loss.backward()
                 optimizer.step()
 
-            out["train_step_samples_per_s"] = rate(step, 512, min_seconds=3)
+            out["train_step_samples_per_s"] = rate(step, 512, min_seconds=step_seconds)
     out["train_poses"] = sequences * frames
     out["loader_over_step"] = out["loader_in_memory_samples_per_s"] / out["train_step_samples_per_s"]
     out["streamed_loader_over_step"] = out["loader_streamed_samples_per_s"] / out["train_step_samples_per_s"]
@@ -161,6 +196,7 @@ def bench_training(work: Path, sequences: int, frames: int) -> dict:
 
 KMEANS_CHILD = r"""
 import json, sys, time
+import numpy as np
 from pose2clip.model.clustering import cluster_encodings
 n, d, k, mode = int(sys.argv[1]), 73, int(sys.argv[2]), sys.argv[3]
 rng = np.random.default_rng(0)
@@ -188,9 +224,12 @@ print(json.dumps({"points": n, "k": k, "seconds": seconds, "inertia": inertia, "
 
 
 def bench_kmeans(points: int, subset: int, k: int = 500) -> dict:
+    """Seconds and peak memory of the shipped k-means on ``points`` points, and full-batch KMeans on ``subset``."""
     def child(n: int, mode: str) -> dict:
-        done = subprocess.run([sys.executable, "-c", KMEANS_CHILD, str(n), str(k), mode], check=True,
+        done = subprocess.run([sys.executable, "-c", KMEANS_CHILD, str(n), str(k), mode],
                               capture_output=True, text=True, env=dict(os.environ))
+        if done.returncode != 0:
+            raise RuntimeError(f"k-means child ({mode}, {n} points) exited {done.returncode}:\n{done.stderr}")
         return json.loads(done.stdout.strip().splitlines()[-1])
 
     shipped = child(points, "shipped")
@@ -200,7 +239,7 @@ def bench_kmeans(points: int, subset: int, k: int = 500) -> dict:
     return {"shipped": shipped, "naive_full_batch_subset": naive, "shipped_subset": shipped_subset}
 
 
-def bench_encodings(work: Path, seeds: tuple[int, ...] = (1, 2)) -> dict:
+def bench_encodings(work: Path, sizes: Sizes = Sizes()) -> dict:
     """Best held-out cosine per encoding on upright motion and on tumbling motion, per seed."""
     from pose2clip.model.fit import fit
     from pose2clip.model.options import FitOptions
@@ -208,13 +247,14 @@ def bench_encodings(work: Path, seeds: tuple[int, ...] = (1, 2)) -> dict:
 
     out: dict = {}
     for data in ("upright", "tumbling"):
-        for seed in seeds:
-            shards = write_synthetic_shards(work / f"enc-{data}-{seed}", sequences=300, frames=10, shard_rows=1000,
-                                            seed=seed, tumbling=data == "tumbling")
+        for seed in sizes.encoding_seeds:
+            shards = write_synthetic_shards(work / f"enc-{data}-{seed}", sequences=sizes.encoding_sequences,
+                                            frames=10, shard_rows=1000, seed=seed, tumbling=data == "tumbling")
             for encoding in ("smpl24_euler_height", "smpl24_rot6d_height", "amp15_euler", "amp15_rot6d"):
                 summary = fit(shards, work / f"fit-{data}-{seed}-{encoding}", FitOptions(
-                    encoding=encoding, clusters=50, max_epochs=30, epoch_length=2048, batch_size=128, lr=1e-3,
-                    eval_poses=400, progress_bar=False, seed=seed))
+                    encoding=encoding, clusters=sizes.encoding_clusters, max_epochs=sizes.encoding_epochs,
+                    epoch_length=sizes.encoding_epoch_length, batch_size=128, lr=1e-3,
+                    eval_poses=sizes.encoding_eval_poses, progress_bar=False, seed=seed))
                 best = summary["best"]
                 out.setdefault(data, {}).setdefault(encoding, []).append(
                     {k: round(best[k], 4) for k in ("val/cosine_all", "val/top1", "val/top5")})
@@ -224,12 +264,17 @@ def bench_encodings(work: Path, seeds: tuple[int, ...] = (1, 2)) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--kmeans-points", type=int, default=1_700_000)
-    parser.add_argument("--kmeans-subset", type=int, default=100_000, help="points for the full-batch comparison")
-    parser.add_argument("--train-sequences", type=int, default=400)
-    parser.add_argument("--train-frames", type=int, default=50)
+    parser.add_argument("--kmeans-points", type=int, help=f"default {Sizes.kmeans_points:,}")
+    parser.add_argument("--kmeans-subset", type=int,
+                        help=f"points for the full-batch comparison (default {Sizes.kmeans_subset:,})")
+    parser.add_argument("--train-sequences", type=int, help=f"default {Sizes.train_sequences}")
+    parser.add_argument("--train-frames", type=int, help=f"default {Sizes.train_frames}")
     parser.add_argument("--skip", nargs="*", default=[], choices=("inference", "render", "training", "kmeans", "encodings"))
+    parser.add_argument("--smoke", action="store_true",
+                        help="every part at tiny sizes (seconds): checks that the benchmark runs, figures meaningless")
     args = parser.parse_args()
+    given = {name: getattr(args, name) for name in ("kmeans_points", "kmeans_subset", "train_sequences", "train_frames")}
+    sizes = replace(SMOKE if args.smoke else Sizes(), **{k: v for k, v in given.items() if v is not None})
     torch.set_num_threads(args.threads)
     os.environ["OMP_NUM_THREADS"] = str(args.threads)  # the k-means child processes
     print(f"machine: {machine()}", flush=True)
@@ -237,10 +282,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if "inference" not in args.skip:
-            results["inference"] = bench_inference()
+            results["inference"] = bench_inference(sizes.min_seconds)
             print("inference:", json.dumps(results["inference"], indent=1), flush=True)
         if "render" not in args.skip:
-            results["render"] = bench_render_encode()
+            results["render"] = bench_render_encode(sizes.render_repeats)
             inf = results.get("inference", {})
             if inf:
                 per_pose = results["render"]["render_encode_s_per_pose"]
@@ -249,13 +294,14 @@ def main() -> None:
                 results["render"]["speedup_from_poses_batch4096"] = per_pose * inf["from_poses_batch4096_poses_per_s"]
             print("render+encode:", json.dumps(results["render"], indent=1), flush=True)
         if "training" not in args.skip:
-            results["training"] = bench_training(work, args.train_sequences, args.train_frames)
+            results["training"] = bench_training(work, sizes.train_sequences, sizes.train_frames, sizes.train_batches,
+                                                 sizes.train_clusters, sizes.step_seconds)
             print("training:", json.dumps(results["training"], indent=1), flush=True)
         if "kmeans" not in args.skip:
-            results["kmeans"] = bench_kmeans(args.kmeans_points, args.kmeans_subset)
+            results["kmeans"] = bench_kmeans(sizes.kmeans_points, sizes.kmeans_subset, sizes.kmeans_k)
             print("kmeans:", json.dumps(results["kmeans"], indent=1), flush=True)
         if "encodings" not in args.skip:
-            results["encodings"] = bench_encodings(work)
+            results["encodings"] = bench_encodings(work, sizes)
             print("encodings:", json.dumps(results["encodings"], indent=1), flush=True)
     print("RESULTS", json.dumps(results))
 
