@@ -7,16 +7,20 @@ the renderer in :mod:`pose2clip.render.views`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Annotated, Literal
 
 from tyro.conf import OmitArgPrefixes, arg
 
 from pose2clip.checks import at_least
 from pose2clip.render.clip_encoder import AUTOCAST_DTYPES, DEFAULT_MODEL, DEFAULT_PRETRAINED
+from pose2clip.render.machine import REFERENCE_RENDER_S, Layout, Machine, choose_layout, reference_encode_s
 from pose2clip.render.views import RenderSpec
 
 BACKENDS = ("local", "ray")
+AUTO = "auto"
+#: Poses per render chunk (one encoder batch of their views) under ``--chunk-size auto``.
+AUTO_CHUNK = {"cpu": 8, "cuda": 64}
 
 
 class RenderError(RuntimeError):
@@ -40,15 +44,15 @@ class ClipOptions:
     """local open_clip weights file (overrides --clip-pretrained)"""
     device: Annotated[str | None, _clip_flag("device")] = None
     """torch device (None: cuda when present, else cpu)"""
-    autocast: Annotated[Literal[AUTOCAST_DTYPES], _clip_flag("autocast")] = "none"
-    """autocast dtype of the image tower"""
-    batch_size: Annotated[int, _clip_flag("batch_size")] = 64
-    """images per encoder batch"""
+    autocast: Annotated[Literal[AUTOCAST_DTYPES], _clip_flag("autocast")] = "auto"
+    """autocast dtype of the image tower (auto: fp16 on CUDA, bf16 on a CPU with native bf16, else none = fp32)"""
+    batch_size: Annotated[int | None, _clip_flag("batch_size")] = None
+    """images per encoder forward pass (None: 64 on CPU, 512 on CUDA)"""
     seed: Annotated[int, arg(prefix_name=False)] = 0
     """seed of the random weights of --clip-pretrained random"""
 
     def __post_init__(self) -> None:
-        at_least(self, 1, "batch_size")
+        at_least(self, 1, "batch_size", optional=True)
 
     def build(self):
         """The encoder these options describe."""
@@ -65,14 +69,16 @@ class RenderOptions:
     """body, renderer and image size"""
     clip: ClipOptions = field(default_factory=ClipOptions)
     """the CLIP image encoder"""
-    workers: Annotated[int, arg(aliases=("-j",))] = 1
-    """render processes, one thread each (0: render in this process)"""
+    workers: Annotated[int | Literal["auto"], arg(aliases=("-j",))] = "auto"
+    """render processes, one thread each (0: render in this process; auto: from the cores and stage costs)"""
+    encoder_threads: int | Literal["auto"] = "auto"
+    """CPU: chunks encoded side by side, one torch thread each (auto: one per core); CUDA: always 1"""
     shard_size: int = 1000
     """poses per shard"""
     limit: int | None = None
     """render only the first LIMIT rows of the store (None: all)"""
-    chunk_size: int = 8
-    """poses per render task; the encoder batches one chunk's views at a time"""
+    chunk_size: int | Literal["auto"] = "auto"
+    """poses per render task; the encoder batches one chunk's views at a time (auto: 8 on CPU, 64 on CUDA)"""
     backend: Literal[BACKENDS] = "local"
     """local processes, or a Ray cluster"""
     ray_address: str | None = None
@@ -83,6 +89,26 @@ class RenderOptions:
     """show a progress bar"""
 
     def __post_init__(self) -> None:
-        at_least(self, 0, "workers")
-        at_least(self, 1, "shard_size", "chunk_size")
+        for name, minimum in (("workers", 0), ("encoder_threads", 1), ("chunk_size", 1)):
+            if getattr(self, name) != AUTO:
+                at_least(self, minimum, name)
+        at_least(self, 1, "shard_size")
         at_least(self, 1, "limit", optional=True)
+
+
+def resolve_options(options: RenderOptions, machine: Machine, autocast: str, device: str) -> RenderOptions:
+    """``options`` with every ``auto`` replaced by what this machine gets (docs/render.md, "Precision and cores").
+
+    ``autocast`` and ``device`` are the encoder's resolved precision and device. The local
+    backend's split comes from ``choose_layout`` with the reference stage costs; the Ray backend
+    runs one actor (renderer + encoder) per core. Explicit values are kept.
+    """
+    cuda = device.split(":")[0] == "cuda"
+    if options.backend == "ray":
+        layout = Layout(machine.cores, 1)
+    else:
+        encode_s = 0.0 if cuda else reference_encode_s(autocast, machine.native_bf16)
+        layout = choose_layout(machine.cores, REFERENCE_RENDER_S, encode_s, cuda)
+    pick = {"workers": layout.render_workers, "encoder_threads": 1 if cuda else layout.encoder_threads,
+            "chunk_size": AUTO_CHUNK["cuda" if cuda else "cpu"]}
+    return replace(options, **{k: v for k, v in pick.items() if getattr(options, k) == AUTO})

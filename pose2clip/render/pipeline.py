@@ -8,6 +8,9 @@ result equals an uninterrupted run. Settings that change the features (CLIP mode
 weights, body, renderer, rig, pose store, plan) are stored in the index; a rerun with other
 settings into the same directory is refused.
 
+Every ``auto`` option (workers, encoder threads, chunk size, autocast) is resolved for this
+machine first (``options.resolve_options``); the shard attributes record the resolved values.
+
 Backends (one signature, ``ShardProducer``): ``local`` (:mod:`pose2clip.render.local_backend`)
 renders in worker processes (one thread each) that feed the CLIP encoder in this process,
 chunk by chunk, so rendering and encoding overlap; ``ray`` (:mod:`pose2clip.render.ray_backend`)
@@ -41,7 +44,8 @@ from pose2clip.formats.shards import (
 )
 from pose2clip.formats.store import PoseStore
 from pose2clip.render.encode import NUM_VIEWS, shared_encoder
-from pose2clip.render.options import BACKENDS, RenderError, RenderOptions
+from pose2clip.render.machine import this_machine
+from pose2clip.render.options import BACKENDS, RenderError, RenderOptions, resolve_options
 from pose2clip.render.pose_checks import Refusal, check_poses
 from pose2clip.render.views import render_provenance
 
@@ -95,16 +99,14 @@ def render_pose_store(poses_path: str | os.PathLike, out_dir: str | os.PathLike,
     """Render and encode a pose store into feature shards; resume where a previous run stopped.
 
     Returns a summary: shards planned/written/skipped, rows written, refused poses, seconds
-    and poses per second of this run. With the local backend on CPU this sets the calling
-    process's torch threads to the CPU count minus the render workers.
+    and poses per second of this run, and the resolved workers, encoder threads, chunk size
+    and autocast dtype.
     """
     options = options or RenderOptions()
     if options.backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {options.backend!r}")
-    if options.workers < 0 or options.chunk_size < 1:
-        raise ValueError(f"workers must be >= 0 and chunk size >= 1, got {options.workers} and {options.chunk_size}")
-    if options.backend == "local":
-        _set_encoder_threads(options)
+    encoder = shared_encoder(options.clip)
+    options = resolve_options(options, this_machine(), encoder.autocast, encoder.device)
     out_dir = Path(out_dir)
     started = time.perf_counter()
     with PoseStore(poses_path) as store:
@@ -143,6 +145,10 @@ def render_pose_store(poses_path: str | os.PathLike, out_dir: str | os.PathLike,
         "refused": len(plan.refusals),
         "seconds": seconds,
         "poses_per_s": written / seconds if seconds > 0 else 0.0,
+        "workers": options.workers,
+        "encoder_threads": 1 if encoder.cuda else options.encoder_threads,
+        "chunk_size": options.chunk_size,
+        "clip_autocast": encoder.autocast,
     }
 
 
@@ -161,13 +167,6 @@ def _attrs(poses_path, store: PoseStore, options: RenderOptions) -> dict:
         **render_provenance(options.render),
         **encoder_info,
     }
-
-
-def _set_encoder_threads(options: RenderOptions) -> None:
-    """Leave one core per render worker; the encoder in this process gets the rest."""
-    import torch
-
-    torch.set_num_threads(max(1, (os.cpu_count() or 1) - options.workers))
 
 
 def _open_index(out_dir: Path, attrs: dict, plan: ShardPlan) -> dict:

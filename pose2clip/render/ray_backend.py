@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator, Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from pose2clip.formats.store import PoseStore
-from pose2clip.render.encode import chunks, encode_views, no_features, read_poses
+from pose2clip.render.encode import chunks, encode_views, no_features, read_poses, shared_encoder
 from pose2clip.render.options import RenderError, RenderOptions
 
 
@@ -53,13 +54,15 @@ def ray_shards(
     from ray.exceptions import RayActorError, RayTaskError
     from ray.util import ActorPool
 
+    # the actors use the precision the driver resolved (and records), whatever their own CPU has
+    clip = replace(options.clip, autocast=shared_encoder(options.clip).autocast)
     started_here = not ray.is_initialized()
     if started_here:
         kwargs = {} if options.ray_address else {"num_cpus": max(1, options.workers), "include_dashboard": False}
         ray.init(address=options.ray_address, log_to_driver=False, **kwargs)
     try:
         actor_class = ray.remote(num_cpus=1)(ShardEncoder)
-        actors = [actor_class.remote(options.render, options.clip) for _ in range(max(1, options.workers))]
+        actors = [actor_class.remote(options.render, clip) for _ in range(max(1, options.workers))]
         pool = ActorPool(actors)
 
         def submit(actor, shard):
