@@ -26,11 +26,18 @@ import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from grove_rl.envs.body_state import BodyState
-from grove_rl.envs.embodiment import SENSOR_WIDTH, BodyArrays, Embodiment
+from grove_rl.envs.embodiment import BodyArrays, Embodiment
 from grove_rl.envs.physics import MujocoPhysics, PhysicsBackend
 
 #: A reward computed batched from the state: ``(state, action (N, nu)) -> reward (N,)``.
 RewardFn = Callable[[BodyState, torch.Tensor], torch.Tensor]
+
+
+def _float32_tensor(array: np.ndarray) -> torch.Tensor:
+    """A new contiguous float32 tensor holding ``array`` (one cast-and-copy pass)."""
+    out = np.empty(array.shape, np.float32)
+    np.copyto(out, array, casting="same_kind")
+    return torch.from_numpy(out)
 
 
 class BatchedMujocoEnv(VectorEnv):
@@ -116,26 +123,23 @@ class BatchedMujocoEnv(VectorEnv):
         return self.physics.physics_state
 
     def _body_arrays(self) -> BodyArrays:
-        nbody = len(self.embodiment.body_names)
-        block = self.physics.sensordata[:, self._sensor_adr : self._sensor_adr + SENSOR_WIDTH * nbody]
-        block = block.reshape(self.num_envs, nbody, SENSOR_WIDTH)
-        return BodyArrays(pos=block[..., 0:3], quat=block[..., 3:7], lin_vel=block[..., 7:10], ang_vel=block[..., 10:13])
+        return BodyArrays.from_sensordata(self.physics.sensordata, self._sensor_adr, len(self.embodiment.body_names))
 
-    def body_state(self) -> BodyState:
-        """The per-body state of all environments as float32 torch tensors (see ``BodyState``)."""
-        arrays = self._body_arrays()
+    def body_state(self, arrays: BodyArrays | None = None) -> BodyState:
+        """The per-body state of all environments as float32 torch tensors (see ``BodyState``).
 
-        def tensor(a: np.ndarray) -> torch.Tensor:
-            return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
-
+        Every call copies: the tensors are the caller's to keep. ``arrays``: this step's
+        ``_body_arrays()``, when the caller has them already.
+        """
+        arrays = self._body_arrays() if arrays is None else arrays
         return BodyState(
             body_names=self.embodiment.body_names,
-            pos=tensor(arrays.pos),
-            quat=tensor(arrays.quat),
-            lin_vel=tensor(arrays.lin_vel),
-            ang_vel=tensor(arrays.ang_vel),
-            qpos=tensor(self.qpos),
-            qvel=tensor(self.qvel),
+            pos=_float32_tensor(arrays.pos),
+            quat=_float32_tensor(arrays.quat),
+            lin_vel=_float32_tensor(arrays.lin_vel),
+            ang_vel=_float32_tensor(arrays.ang_vel),
+            qpos=_float32_tensor(self.qpos),
+            qvel=_float32_tensor(self.qvel),
         )
 
     def observe(self) -> np.ndarray:
@@ -174,10 +178,10 @@ class BatchedMujocoEnv(VectorEnv):
 
     def _reset_rows(self, rows: np.ndarray) -> None:
         """Draw fresh initial states for the environments ``rows``."""
-        m, e = self.model, self.embodiment
-        for i in rows:
-            noise = self._rng.uniform(-e.reset_qpos_noise, e.reset_qpos_noise, m.nq)
-            self.set_state(i, self._init_qpos + noise * self._noisy_qpos, self._rng.normal(0.0, e.reset_qvel_noise, m.nv))
+        m, e, k = self.model, self.embodiment, len(rows)
+        noise = self._rng.uniform(-e.reset_qpos_noise, e.reset_qpos_noise, (k, m.nq))
+        qvel = self._rng.normal(0.0, e.reset_qvel_noise, (k, m.nv))
+        self.physics.set_rows(rows, self._init_qpos + noise * self._noisy_qpos, qvel)
         self._steps[rows] = 0
         self._episode_return[rows] = 0.0
         self._episode_expert[rows] = 0.0
@@ -202,13 +206,15 @@ class BatchedMujocoEnv(VectorEnv):
         self.physics.step(self._ctrl_offset + self._ctrl_scale * actions)
         self._steps += 1
 
-        state = self.body_state()
+        arrays = self._body_arrays()
+        state = self.body_state(arrays)
         action_t = torch.from_numpy(actions.astype(np.float32))
         reward = self._evaluate(self.reward_fn, state, action_t)
         expert = reward if self.expert_fn is self.reward_fn else self._evaluate(self.expert_fn, state, action_t)
         unstable = ~np.isfinite(self.physics.physics_state).all(axis=1)
-        reward[unstable], expert[unstable] = 0.0, 0.0
-        terminated = self.embodiment.is_fallen(self.qpos, self._body_arrays()) | unstable
+        if unstable.any():
+            reward[unstable], expert[unstable] = 0.0, 0.0
+        terminated = self.embodiment.is_fallen(self.qpos, arrays) | unstable
         truncated = (self._steps >= self.max_episode_steps) & ~terminated
         self._episode_return += reward
         self._episode_expert += expert

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from pose2clip.rotations import quat_to_matrix
@@ -46,11 +47,54 @@ class BodyState:
         return quat_axis(self.quat[:, self.index(name)], which)
 
 
+def _rotation_coefficients() -> np.ndarray:
+    """``C`` (4, 4, 3, 3) with ``R(q) = I + sum_ij q_i q_j C[i, j]`` for unit quaternions (w, x, y, z).
+
+    The terms of :func:`quat_to_matrix`'s formulas (``R[0, 2] = 2 (x z + w y)``, ``R[2, 2] =
+    1 - 2 (x x + y y)``, ...), so a column computed from ``C`` rounds as that matrix does.
+    """
+    w, x, y, z = range(4)
+    terms = {  # (row, col): [(coefficient, i, j), ...]
+        (0, 0): [(-2, y, y), (-2, z, z)], (0, 1): [(2, x, y), (-2, w, z)], (0, 2): [(2, x, z), (2, w, y)],
+        (1, 0): [(2, x, y), (2, w, z)], (1, 1): [(-2, x, x), (-2, z, z)], (1, 2): [(2, y, z), (-2, w, x)],
+        (2, 0): [(2, x, z), (-2, w, y)], (2, 1): [(2, y, z), (2, w, x)], (2, 2): [(-2, x, x), (-2, y, y)],
+    }
+    coefficients = np.zeros((4, 4, 3, 3))
+    for (row, col), products in terms.items():
+        for c, i, j in products:
+            coefficients[i, j, row, col] = c
+    return coefficients
+
+
+_ROTATION_COEFFICIENTS = _rotation_coefficients()
+_FORMS: dict[tuple[tuple[float, ...], torch.dtype, torch.device], tuple[torch.Tensor, torch.Tensor]] = {}
+
+
+def quat_rotate(quat: torch.Tensor, local: tuple[float, float, float]) -> torch.Tensor:
+    """World vectors (..., 3) of the fixed body-frame vector ``local`` under rotations ``quat`` (..., 4).
+
+    ``R(q) v`` is quadratic in q: one outer product and one small matrix product, a handful of
+    tensor operations whatever the batch shape (a reward's cost is mostly per-operation overhead).
+    """
+    key = (tuple(float(v) for v in local), quat.dtype, quat.device)
+    if key not in _FORMS:
+        vec = np.asarray(key[0])
+        form = np.einsum("ijab,b->ija", _ROTATION_COEFFICIENTS, vec).reshape(16, 3)
+        _FORMS[key] = (torch.as_tensor(form, dtype=quat.dtype, device=quat.device),
+                       torch.as_tensor(vec, dtype=quat.dtype, device=quat.device))
+    form, offset = _FORMS[key]
+    products = (quat.unsqueeze(-1) * quat.unsqueeze(-2)).flatten(-2)
+    return products @ form + offset  # the offset added last, as in quat_to_matrix's "1 - 2 (...)"
+
+
+_AXES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
 def quat_axis(quat: torch.Tensor, which: int) -> torch.Tensor:
     """Column ``which`` of the rotation matrices of ``quat`` (..., 4): a local axis in world frame."""
     if which not in (0, 1, 2):
         raise ValueError(f"axis must be 0, 1 or 2, got {which}")
-    return quat_to_matrix(quat)[..., :, which]
+    return quat_rotate(quat, _AXES[which])
 
 
 def rotate_to_local(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
@@ -58,4 +102,4 @@ def rotate_to_local(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
     return (quat_to_matrix(quat).transpose(-1, -2) @ vec.unsqueeze(-1)).squeeze(-1)
 
 
-__all__ = ["BodyState", "quat_axis", "quat_to_matrix", "rotate_to_local"]
+__all__ = ["BodyState", "quat_axis", "quat_rotate", "quat_to_matrix", "rotate_to_local"]

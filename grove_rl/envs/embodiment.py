@@ -18,11 +18,12 @@ import numpy as np
 #: Values per body in the sensor block appended to every model: pos 3, quat 4, lin vel 3, ang vel 3.
 SENSOR_WIDTH = 13
 
+#: The block's sensors, in block order, and the values each gives per body.
 _BODY_SENSORS = (
-    mujoco.mjtSensor.mjSENS_FRAMEPOS,
-    mujoco.mjtSensor.mjSENS_FRAMEQUAT,
-    mujoco.mjtSensor.mjSENS_FRAMELINVEL,
-    mujoco.mjtSensor.mjSENS_FRAMEANGVEL,
+    (mujoco.mjtSensor.mjSENS_FRAMEPOS, 3),
+    (mujoco.mjtSensor.mjSENS_FRAMEQUAT, 4),
+    (mujoco.mjtSensor.mjSENS_FRAMELINVEL, 3),
+    (mujoco.mjtSensor.mjSENS_FRAMEANGVEL, 3),
 )
 
 
@@ -38,6 +39,15 @@ class BodyArrays:
     quat: np.ndarray
     lin_vel: np.ndarray
     ang_vel: np.ndarray
+
+    @staticmethod
+    def from_sensordata(sensordata: np.ndarray, address: int, nbody: int) -> BodyArrays:
+        """Views (no copy) of the sensor block of :meth:`Embodiment.build_model` in ``sensordata`` (N, ...)."""
+        views, start = [], address
+        for _, width in _BODY_SENSORS:
+            views.append(sensordata[:, start : start + width * nbody].reshape(len(sensordata), nbody, width))
+            start += width * nbody
+        return BodyArrays(*views)
 
 
 ObserveFn = Callable[[np.ndarray, np.ndarray, BodyArrays], np.ndarray]
@@ -93,7 +103,9 @@ class Embodiment:
         """Compile the model with a body-state sensor block appended.
 
         Returns the model and the address in ``sensordata`` where the block starts; the block
-        holds, per body in ``body_names`` order, framepos, framequat, framelinvel, frameangvel.
+        holds the framepos of every body in ``body_names`` order, then their framequat,
+        framelinvel and frameangvel (each field one contiguous run per environment, so a field
+        is copied in one pass; :meth:`BodyArrays.from_sensordata` reads it).
         """
         if not self.model_path.is_file():
             raise FileNotFoundError(f"{self.name}: MJCF model not found at {self.model_path}")
@@ -105,8 +117,8 @@ class Embodiment:
         if missing:
             raise ValueError(f"{self.model_path}: bodies {missing} not in the model (has {sorted(present)})")
         before = spec.compile().nsensordata
-        for name in self.body_names:
-            for sensor_type in _BODY_SENSORS:
+        for sensor_type, _ in _BODY_SENSORS:
+            for name in self.body_names:
                 spec.add_sensor(
                     name=_sensor_name(name, sensor_type),
                     type=sensor_type,
@@ -120,7 +132,7 @@ class Embodiment:
 
     def sensor_address(self, model: mujoco.MjModel) -> int:
         """Where the body sensor block of a model from :meth:`build_model` starts in ``sensordata``."""
-        name = _sensor_name(self.body_names[0], _BODY_SENSORS[0])
+        name = _sensor_name(self.body_names[0], _BODY_SENSORS[0][0])
         try:
             return int(model.sensor(name).adr[0])
         except KeyError:

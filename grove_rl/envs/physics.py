@@ -94,6 +94,10 @@ class MujocoPhysics:
         self._qpos_slice = slice(1, 1 + m.nq)  # FULLPHYSICS layout: time, qpos, qvel, act, ...
         self._qvel_slice = slice(1 + m.nq, 1 + m.nq + m.nv)
         self._check_state_layout()
+        self._default_state = np.zeros(self._nstate)  # mj_resetData's state: time 0, qpos0, zero velocity, ...
+        mujoco.mj_getState(m, self._scratch, self._default_state, STATE_SPEC)
+        free_or_ball = [int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)]
+        self._has_quaternions = bool(np.isin(m.jnt_type, free_or_ball).any())
 
     def _check_state_layout(self) -> None:
         """Guard against a MuJoCo release that orders ``mjSTATE_FULLPHYSICS`` differently."""
@@ -139,15 +143,22 @@ class MujocoPhysics:
         self._sensors[:] = self._traj_sensor[:, -1]
 
     def set_rows(self, rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        """Put rows ``rows`` (k,) in states ``qpos`` (k, nq), ``qvel`` (k, nv), forward-evaluated."""
-        m, d = self.model, self._scratch
-        for row, q, v in zip(rows, qpos, qvel):
-            mujoco.mj_resetData(m, d)
-            d.qpos[:] = q
-            d.qvel[:] = v
-            mujoco.mj_normalizeQuat(m, d.qpos)
+        """Put rows ``rows`` (k,) in states ``qpos`` (k, nq), ``qvel`` (k, nv), forward-evaluated.
+
+        The rows are built in numpy (the default state with these positions and velocities);
+        only loading each into an ``MjData``, normalising its quaternions and ``mj_forward``
+        run per row.
+        """
+        m, d, state = self.model, self._scratch, self._state
+        state[rows] = self._default_state
+        state[rows, self._qpos_slice] = qpos
+        state[rows, self._qvel_slice] = qvel
+        for row in rows.tolist():
+            mujoco.mj_setState(m, d, state[row], STATE_SPEC)
+            if self._has_quaternions:
+                mujoco.mj_normalizeQuat(m, d.qpos)
+                state[row, self._qpos_slice] = d.qpos
             mujoco.mj_forward(m, d)
-            mujoco.mj_getState(m, d, self._state[row], STATE_SPEC)
             self._sensors[row] = d.sensordata
 
     def close(self) -> None:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from grove_rl.envs.batched import RewardFn
-from grove_rl.envs.body_state import BodyState, quat_to_matrix
+from grove_rl.envs.body_state import BodyState, quat_rotate
 from grove_rl.envs.embodiments import ANYMAL_STAND_HEIGHT
 
 
@@ -90,8 +90,7 @@ def bow(state: BodyState, action: torch.Tensor) -> torch.Tensor:
     is the foot frame's height above its rest height (0.085 m), clamped at zero; in [0, 1].
     """
     pitch_term = torch.exp(-(((torso_pitch(state) - math.pi / 2) / BOW_TOLERANCE) ** 2))
-    feet = torch.tensor([state.index("right_foot"), state.index("left_foot")])
-    lift = (state.pos[:, feet, 2] - FOOT_REST_HEIGHT).clamp_min(0.0)
+    lift = (state.pos[:, [state.index("right_foot"), state.index("left_foot")], 2] - FOOT_REST_HEIGHT).clamp_min(0.0)
     feet_term = torch.exp(-((lift / FOOT_LIFT_SCALE) ** 2)).prod(dim=1)
     return pitch_term * feet_term
 
@@ -105,8 +104,8 @@ HEAD_SPHERE_RADIUS = 0.10
 def crown_height(state: BodyState) -> torch.Tensor:
     """Height (N,) of the top of the humanoid's head: the head sphere's centre height plus its radius."""
     head = state.index("head")
-    centre = state.pos[:, head] + (quat_to_matrix(state.quat[:, head]) @ state.pos.new_tensor(HEAD_SPHERE_CENTRE))
-    return centre[:, 2] + HEAD_SPHERE_RADIUS
+    centre = state.pos[:, head, 2] + quat_rotate(state.quat[:, head], HEAD_SPHERE_CENTRE)[:, 2]
+    return centre + HEAD_SPHERE_RADIUS
 
 
 def arms_raised(state: BodyState, action: torch.Tensor) -> torch.Tensor:
