@@ -153,6 +153,21 @@ def test_episode_truncates_at_max_steps():
     assert not any(f.any() for f in flags[:4]) and flags[4].all()
 
 
+@pytest.mark.parametrize("name", ["ant", "cartpole", "anymal_c"])
+def test_reset_noise_moves_every_hinge_and_slide_joint_and_leaves_the_free_root(name):
+    env = make_vector_env(name, 16)
+    env.reset(seed=0)
+    m, half_width = env.model, env.embodiment.reset_qpos_noise
+    joints = np.zeros(m.nq, dtype=bool)
+    for j in range(m.njnt):
+        if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+            joints[m.jnt_qposadr[j]] = True
+    offset = env.qpos - env._init_qpos
+    assert np.all(np.abs(offset[:, joints]) <= half_width)
+    assert np.all(np.abs(offset[:, joints]).max(axis=0) > half_width / 4)  # every joint was moved
+    np.testing.assert_array_equal(offset[:, ~joints], 0.0)  # a free root keeps its pose
+
+
 def test_default_episode_length_is_300():
     env = make_vector_env("cartpole", 1)
     assert env.max_episode_steps == 300
@@ -283,3 +298,49 @@ def test_humanoid_v5_terminates_outside_the_healthy_torso_height_range():
             break
     assert fell_at is not None and fell_at > 10, fell_at
     assert np.all(env.qpos[:, 2] <= 1.0)
+
+
+def test_physics_backend_is_injectable_and_checked():
+    from grove_rl.envs import EMBODIMENTS
+    from grove_rl.envs.batched import BatchedMujocoEnv
+    from grove_rl.envs.physics import MujocoPhysics
+    from grove_rl.rewards.expert import keep_upright
+
+    body = EMBODIMENTS["cartpole"]
+    model, _ = body.build_model()
+    given = make_vector_env("cartpole", 3)
+    given.reset(seed=4)
+    env = BatchedMujocoEnv(body, 3, keep_upright, physics=MujocoPhysics(model, 3, body.frame_skip, nthread=0))
+    obs, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(obs, given.observe())
+    actions = np.random.default_rng(0).uniform(-1, 1, (5, 3, 1))
+    for action in actions:
+        assert np.array_equal(env.step(action)[0], given.step(action)[0])
+    with pytest.raises(ValueError, match="2 rows and frame_skip 2; the env needs 3"):
+        BatchedMujocoEnv(body, 3, keep_upright, physics=MujocoPhysics(model, 2, body.frame_skip))
+    with pytest.raises(ValueError, match="nthread is set on the physics backend"):
+        BatchedMujocoEnv(body, 3, keep_upright, nthread=1, physics=MujocoPhysics(model, 3, body.frame_skip))
+    bare = mujoco.MjSpec.from_file(str(body.model_path)).compile()
+    with pytest.raises(ValueError, match="no body sensor"):
+        BatchedMujocoEnv(body, 3, keep_upright, physics=MujocoPhysics(bare, 3, body.frame_skip))
+    env.close()
+    env.close()  # closing twice is harmless
+    with pytest.raises(RuntimeError, match="after close"):
+        env.physics.step(np.zeros((3, 1)))
+
+
+def test_set_rows_normalises_quaternions_and_evaluates_the_sensors():
+    env = make_vector_env("ant", 3)
+    env.reset(seed=0)
+    qpos = np.tile(env._init_qpos, (2, 1))
+    qpos[:, 3:7] = [[2.0, 0.0, 0.0, 0.0], [1.0, 1.0, 0.0, 0.0]]  # not unit quaternions
+    qpos[1, 7] = 0.3
+    before = env.physics_state[1].copy()
+    env.physics.set_rows(np.array([0, 2]), qpos, np.zeros((2, env.model.nv)))
+    np.testing.assert_array_equal(env.physics_state[1], before)  # the other row is untouched
+    np.testing.assert_allclose(env.qpos[[0, 2], 3:7], [[1, 0, 0, 0], [0.5**0.5, 0.5**0.5, 0, 0]], atol=1e-12)
+    data = mujoco.MjData(env.model)
+    for row in (0, 2):
+        mujoco.mj_setState(env.model, data, env.physics_state[row], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_forward(env.model, data)
+        np.testing.assert_array_equal(env.physics.sensordata[row], data.sensordata)

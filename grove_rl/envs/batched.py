@@ -160,9 +160,8 @@ class BatchedMujocoEnv(VectorEnv):
         """Which qpos entries are hinge or slide joint angles (reset noise leaves the free root alone)."""
         m = self.model
         mask = np.zeros(m.nq, dtype=bool)
-        for j in range(m.njnt):
-            if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
-                mask[m.jnt_qposadr[j]] = True
+        hinge_or_slide = np.isin(m.jnt_type, [int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)])
+        mask[m.jnt_qposadr[hinge_or_slide]] = True  # numpy ints never equal pybind11 enum members: compare ints
         return mask
 
     def set_state(self, row: int, qpos: np.ndarray, qvel: np.ndarray | None = None) -> None:
