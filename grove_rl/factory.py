@@ -1,9 +1,11 @@
-"""Building environments by name: ``make_vector_env("ant", num_envs=64)``."""
+"""Building environments by name: ``make_vector_env("ant", num_envs=64)``, on either physics backend."""
 
 from __future__ import annotations
 
 from grove_rl.envs.batched import BatchedMujocoEnv, RewardFn
+from grove_rl.envs.embodiment import Embodiment
 from grove_rl.envs.embodiments import get_embodiment
+from grove_rl.envs.physics import PhysicsBackend
 from grove_rl.envs.single import SingleMujocoEnv
 from grove_rl.rewards.expert import get_task
 
@@ -15,18 +17,48 @@ def make_vector_env(
     reward_fn: RewardFn | None = None,
     max_episode_steps: int | None = None,
     nthread: int | None = None,
+    physics: str = "mujoco",
+    physics_device: str | None = None,
 ) -> BatchedMujocoEnv:
     """A batched env of ``embodiment`` whose expert signal is ``task`` (default: the embodiment's).
 
     ``reward_fn`` is the optimised reward; ``None`` optimises the expert reward itself.
-    ``max_episode_steps`` ``None`` keeps the embodiment's ``episode_steps``.
+    ``max_episode_steps`` ``None`` keeps the embodiment's ``episode_steps``. ``physics`` is the
+    backend (:data:`PHYSICS_BACKENDS`); ``physics_device`` the Warp device of ``"warp"``.
     """
     body = get_embodiment(embodiment)
     expert = get_task(task or body.default_task, embodiment).reward
+    backend = make_physics(body, num_envs, physics, physics_device, nthread)
     return BatchedMujocoEnv(
         body, num_envs, reward_fn=reward_fn or expert, expert_fn=expert,
-        max_episode_steps=max_episode_steps, nthread=nthread,
+        max_episode_steps=max_episode_steps, nthread=nthread, physics=backend,
     )
+
+
+#: The physics backends: C MuJoCo (``mujoco.rollout`` on CPU threads) and MuJoCo Warp.
+PHYSICS_BACKENDS = ("mujoco", "warp")
+
+
+def make_physics(body: Embodiment, num_envs: int, physics: str = "mujoco", device: str | None = None,
+                 nthread: int | None = None) -> PhysicsBackend | None:
+    """The physics backend named ``physics`` for ``body`` (``None`` for "mujoco": the env's default).
+
+    ``device`` is the Warp device of "warp" (``None``: CUDA when Warp sees one, else its CPU);
+    ``nthread`` applies to "mujoco" only.
+    """
+    if physics not in PHYSICS_BACKENDS:
+        raise ValueError(f"unknown physics backend {physics!r}; choose one of {list(PHYSICS_BACKENDS)}")
+    if physics == "mujoco":
+        if device is not None:
+            raise ValueError(f"physics device {device!r} given for the 'mujoco' backend, which runs on CPU threads; "
+                             "a device applies to physics 'warp'")
+        return None
+    if nthread is not None:
+        raise ValueError("nthread applies to the 'mujoco' physics backend, not to 'warp'")
+    from grove_rl.envs.warp_physics import WarpPhysics, default_device
+
+    return WarpPhysics(body.build_model()[0], num_envs, body.frame_skip, device=device or default_device(),
+                       name=body.name)
 
 
 def make_env(embodiment: str, task: str | None = None, max_episode_steps: int | None = None) -> SingleMujocoEnv:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Literal
 
 from tyro.conf import arg
 
@@ -59,7 +59,12 @@ class PPOConfig:
     max_episode_steps: int | None = None
     """episode length before truncation"""
     nthread: int | None = None
-    """MuJoCo rollout threads (None: one per core)"""
+    """MuJoCo rollout threads of --physics mujoco (None: one per core)"""
+    physics: Literal["mujoco", "warp"] = "mujoco"
+    """physics backend: 'mujoco' (C MuJoCo, mujoco.rollout on CPU threads) or 'warp' (MuJoCo Warp on --physics-device;
+    needs pip install '.[warp]'; docs/grove_rl.md, "Physics backends")"""
+    physics_device: str | None = None
+    """Warp device of --physics warp: 'cpu', 'cuda' or 'cuda:N' (None: cuda when Warp sees one, else cpu)"""
     checkpoint_every: int = 50
     """save the policy every this many updates (and at the end)"""
     progress_bar: Annotated[bool, arg(name="progress")] = True
@@ -74,5 +79,11 @@ class PPOConfig:
                 f"num_envs * num_steps ({self.num_envs * self.num_steps}) must divide into "
                 f"num_minibatches ({self.num_minibatches})"
             )
+        if self.physics not in ("mujoco", "warp"):
+            raise ValueError(f"PPOConfig.physics must be 'mujoco' or 'warp', got {self.physics!r}")
+        if self.physics == "mujoco" and self.physics_device is not None:
+            raise ValueError(f"PPOConfig.physics_device ({self.physics_device!r}) applies to physics 'warp' only")
+        if self.physics == "warp" and self.nthread is not None:
+            raise ValueError("PPOConfig.nthread applies to physics 'mujoco' only")
         if self.policy_widths is not None:
             self.policy_widths = tuple(int(w) for w in self.policy_widths)

@@ -289,8 +289,8 @@ def train(config: PPOConfig, run_dir: Path, reward_fn: RewardFn | None = None, o
             path.unlink(missing_ok=True)
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
-    env = make_vector_env(config.env, config.num_envs, config.task, reward_fn,
-                          config.max_episode_steps, config.nthread)
+    env = make_vector_env(config.env, config.num_envs, config.task, reward_fn, config.max_episode_steps,
+                          config.nthread, physics=config.physics, physics_device=config.physics_device)
     config = replace(config, max_episode_steps=env.max_episode_steps)  # the length in use, as saved
     task: ExpertTask = get_task(config.task or env.embodiment.default_task, config.env)
     return_low, return_high = task.return_bounds(env.max_episode_steps)
