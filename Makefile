@@ -24,7 +24,7 @@ system:
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,warp]'  # warp: MuJoCo Warp, small and quick (pyproject.toml)
 	@touch $(STAMP)
 
 venv: system $(STAMP)
