@@ -27,10 +27,16 @@ from pathlib import Path
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
-from bench_render import machine  # noqa: E402  (the render benchmark's machine line: CPU, cores, GPU)
+from pose2clip.render.machine import this_machine  # noqa: E402
+
 
 RENDER_METHODS = ("sim_render", "image_prompt", "text_prompt", "vlm_rm", "hq_render")
 SMOKE = {"poses": 2, "texts": 3, "repeat": 1, "image_size": 64, "threads": 1}  # --smoke: every method, tiny sizes
+
+
+def machine() -> str:
+    """One line naming the machine (CPU model, cores, native bf16, GPU) and its load when the run starts."""
+    return f"{this_machine().describe()}; load average {os.getloadavg()[0]:.1f} at start"
 
 
 def timed_methods(n_poses: int, repeat: int, clip_model: str, image_size: int, n_texts: int | None = None) -> dict:
@@ -140,7 +146,7 @@ def main() -> None:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    print("machine:", machine(), f"; torch {torch.get_num_threads()} thread(s)")
+    print(f"machine: {machine()}; torch {torch.get_num_threads()} thread(s)")
     result = timed_methods(args.poses, args.repeat, args.clip_model, args.image_size, args.texts)
     rows = report(result)
     if args.json:
