@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 
 import h5py
 import numpy as np
@@ -18,7 +19,8 @@ from pose2clip.cli import main
 from pose2clip.testing.generator import random_poses
 from pose2clip.formats.shards import iter_shards, read_index, write_index, write_shard
 from pose2clip.formats.store import write_pose_store
-from pose2clip.render.options import ClipOptions, RenderError, RenderOptions
+from pose2clip.render.machine import resolve_autocast, this_machine
+from pose2clip.render.options import ClipOptions, RenderError, RenderOptions, resolve_options
 from pose2clip.render.pipeline import render_pose_store
 from pose2clip.formats.shard_verify import verify_shards
 from pose2clip.render.views import RenderSpec
@@ -36,14 +38,14 @@ def make_store(path, n=20, seed=0):
 
 
 def options(config, **kw):
-    base = dict(clip=ClipOptions(model=str(config), pretrained="random"), workers=0, shard_size=8, progress=False,
+    base = dict(clip=ClipOptions(model=str(config), pretrained="random", autocast="none"), workers=0, shard_size=8, progress=False,
                 render=RenderSpec(image_size=96))
     return RenderOptions(**(base | kw))
 
 
 def cli_args(store, out, config, *extra):
     return ["render", str(store), "-o", str(out), "--clip-model", str(config), "--clip-pretrained", "random",
-            "--shard-size", "8", "--image-size", "96", "--no-progress", *extra]
+            "--clip-autocast", "none", "--shard-size", "8", "--image-size", "96", "--no-progress", *extra]
 
 
 def all_rows(directory):
@@ -251,3 +253,47 @@ def test_rendered_shards_match_their_pose_store(setup, capsys):
     assert main(["shards", "verify", str(setup["reference"])]) == 0  # the store is found next to the shard directory
     captured = capsys.readouterr()
     assert f"recorded in the index: {setup['store']}" in captured.err and "rows match the pose store" in captured.out
+
+
+@pytest.mark.parametrize(("workers", "autocast"), [(1, "none"), (2, "none"), (1, "bf16"), (2, "bf16")])
+def test_any_worker_count_and_precision_verifies_and_resumes(setup, tmp_path, workers, autocast):
+    out = tmp_path / "shards"
+    opts = options(setup["config"], workers=workers, limit=12, shard_size=4, chunk_size=3,
+                   clip=ClipOptions(model=str(setup["config"]), pretrained="random", autocast=autocast))
+    summary = render_pose_store(setup["store"], out, opts)
+    assert summary["workers"] == workers and summary["encoder_threads"] >= 1 and summary["clip_autocast"] == autocast
+    assert summary["shards_written"] == 3 and verify_shards(out, setup["store"]) == []
+    with h5py.File(out / "shard-00000.h5") as f:
+        assert f.attrs["clip_autocast"] == autocast and f.attrs["chunk_size"] == 3
+    first = all_rows(out)
+    fp32 = all_rows(setup["reference"])["features"][:12]
+    if autocast == "none":
+        assert np.allclose(first["features"], fp32, atol=1e-4)
+    else:
+        cosine = (first["features"] * fp32).sum(-1) / np.linalg.norm(first["features"], axis=-1) / np.linalg.norm(fp32, axis=-1)
+        assert (cosine > 0.98).all() and not np.array_equal(first["features"], fp32)
+    index = read_index(out)
+    index["shards"] = index["shards"][:1]  # as if the run died after its first shard
+    write_index(out, index)
+    again = render_pose_store(setup["store"], out, replace(opts, workers=0, encoder_threads=1))  # other counts resume
+    assert again["shards_skipped"] == 1 and again["shards_written"] == 2
+    assert verify_shards(out, setup["store"]) == []
+    resumed = all_rows(out)
+    assert np.array_equal(resumed["pose_row"], first["pose_row"])
+    assert np.allclose(resumed["features"], first["features"], atol=1e-5)
+    other = "bf16" if autocast == "none" else "none"
+    with pytest.raises(RenderError, match="other settings.*clip_autocast"):
+        render_pose_store(setup["store"], out, replace(opts, clip=replace(opts.clip, autocast=other)))
+
+
+def test_auto_resolves_for_this_machine_and_records_it(setup, tmp_path):
+    out = tmp_path / "auto"
+    summary = render_pose_store(setup["store"], out, options(setup["config"], workers="auto", limit=4, shard_size=4))
+    machine = this_machine()
+    expected = resolve_options(options(setup["config"], workers="auto"), machine, summary["clip_autocast"], "cpu")
+    assert (summary["workers"], summary["encoder_threads"], summary["chunk_size"]) == (
+        expected.workers, expected.encoder_threads, expected.chunk_size)
+    assert summary["clip_autocast"] == resolve_autocast("auto", "cpu", machine.native_bf16)
+    with h5py.File(out / "shard-00000.h5") as f:
+        assert f.attrs["clip_autocast"] == summary["clip_autocast"] and f.attrs["chunk_size"] == expected.chunk_size
+    assert verify_shards(out, setup["store"]) == []

@@ -143,6 +143,10 @@ class ClipImageEncoder:
                 ready.put(("end", None))
             except BaseException as exc:  # handed to the consumer, raised there
                 ready.put(("error", exc))
+            finally:
+                close = getattr(batches, "close", None)
+                if close is not None:
+                    close()  # a generator's clean-up (a render pool's shutdown) runs now, in this thread
 
         thread = threading.Thread(target=stage_all, name="clip-stage", daemon=True)
         thread.start()
@@ -164,36 +168,40 @@ class ClipImageEncoder:
                     pass
 
     def _stage(self, images: np.ndarray):
-        """Model input of a batch, on its way to the device: (tensor, CUDA event or None).
+        """A batch on its way to the device: (tensor, CUDA event or None).
 
-        Images at the model's input size are normalised as one tensor (on the GPU, after a
-        pinned non-blocking copy of the uint8 pixels on the copy stream); others go through the
-        model's transform image by image.
+        Images at the model's input size stay uint8 pixels (N, H, W, 3), normalised on the
+        device by ``model_input``; others go through the model's transform image by image. On
+        CUDA the tensor is copied from pinned memory, non-blocking, on the copy stream.
         """
         from PIL import Image
 
         torch = self._torch
-        images = np.ascontiguousarray(images)
-        fast = self._tensor_preprocess is not None and images.shape[1:] == (*self._tensor_preprocess[0], 3)
-        if fast:
-            batch = torch.from_numpy(images).permute(0, 3, 1, 2).contiguous()
+        if self._at_input_size(images):
+            batch = torch.from_numpy(np.ascontiguousarray(images))
+        elif len(images):
+            batch = torch.stack([self.preprocess(Image.fromarray(im)) for im in images])
         else:
-            batch = torch.stack([self.preprocess(Image.fromarray(im)) for im in images]) if len(images) else None
-        if batch is None or not self.cuda:
-            return (self._normalise(batch) if fast else batch), None
+            return None, None
+        if not self.cuda:
+            return batch, None
         with torch.cuda.stream(self._copy_stream):
             batch = batch.pin_memory().to(self.device, non_blocking=True)
-            if fast:
-                batch = self._normalise(batch)
             event = torch.cuda.Event()
             event.record(self._copy_stream)
         return batch, event
 
-    def _normalise(self, pixels):
-        """What ToTensor + Normalize do to one image, done to a uint8 batch (N, 3, H, W) at once."""
-        _, mean, std = self._tensor_preprocess
+    def _at_input_size(self, images: np.ndarray) -> bool:
+        return self._tensor_preprocess is not None and images.shape[1:] == (*self._tensor_preprocess[0], 3)
+
+    def model_input(self, batch):
+        """The model's input (N, 3, H, W) float32 of a staged batch: uint8 pixels (N, H, W, 3) are scaled and
+        normalised as the model's transform does (ToTensor, Normalize: the same arithmetic, bit for bit)."""
         torch = self._torch
-        x = pixels.to(torch.float32).div(255)
+        if batch.dtype != torch.uint8:
+            return batch
+        _, mean, std = self._tensor_preprocess
+        x = batch.permute(0, 3, 1, 2).contiguous().to(torch.float32).div(255)
         return x.sub_(torch.as_tensor(mean, device=x.device)[:, None, None]).div_(
             torch.as_tensor(std, device=x.device)[:, None, None])
 
@@ -204,11 +212,12 @@ class ClipImageEncoder:
         if batch is None:
             return np.zeros((0, self.dim), np.float32)
         if event is not None:
-            torch.cuda.current_stream(self.device).wait_event(event)
-            batch.record_stream(torch.cuda.current_stream(self.device))
+            stream = torch.cuda.current_stream(self.device)
+            stream.wait_event(event)
+            batch.record_stream(stream)  # allocated on the copy stream, used on this one
         dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(self.autocast)
         with torch.no_grad(), torch.autocast(self.device.split(":")[0], dtype=dtype, enabled=dtype is not None):
-            features = self.model.encode_image(batch.to(self.device))
+            features = self.model.encode_image(self.model_input(batch))
         return features.float().cpu().numpy()
 
     def provenance(self) -> dict:
