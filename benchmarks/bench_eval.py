@@ -12,7 +12,8 @@ side alone: a render method's matrix time less its text encoding, against ``Pose
 of the same poses timed alone).
 
 Run: ``.venv/bin/python benchmarks/bench_eval.py [--poses 8] [--repeat 3] [--clip-model ViT-B-32] [--threads N]``;
-``--smoke``: 2 poses x 3 texts, 64 px views, one run, one thread (seconds; checks that it runs, for tests).
+``--smoke``: 2 poses x 3 texts, 64 px views, a tiny CLIP (``smoke_clip.py``), one run, one thread (seconds; checks
+that it runs, for tests).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 from pose2clip.render.machine import this_machine  # noqa: E402
+from smoke_clip import tiny_clip_config  # noqa: E402  (benchmarks/: the --smoke run's CLIP)
 
 
 RENDER_METHODS = ("sim_render", "image_prompt", "text_prompt", "vlm_rm", "hq_render")
@@ -131,7 +133,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--poses", type=int, default=8, help="poses of the shipped evaluation set (spread over it)")
     parser.add_argument("--repeat", type=int, default=3, help="cold runs per method (the best is shown)")
-    parser.add_argument("--clip-model", default="ViT-B-32", help="open_clip model (random weights)")
+    parser.add_argument("--clip-model", default="ViT-B-32",
+                        help="open_clip model or model-config JSON (random weights); --smoke: a tiny config")
     parser.add_argument("--image-size", type=int, default=224, help="view size in pixels")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--texts", type=int, default=None, help="the first N texts of the shipped set (default: all)")
@@ -147,7 +150,10 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     print(f"machine: {machine()}; torch {torch.get_num_threads()} thread(s)")
-    result = timed_methods(args.poses, args.repeat, args.clip_model, args.image_size, args.texts)
+    with tempfile.TemporaryDirectory() as tmp:
+        tiny = args.smoke and args.clip_model == parser.get_default("clip_model")
+        clip_model = tiny_clip_config(tmp) if tiny else args.clip_model
+        result = timed_methods(args.poses, args.repeat, clip_model, args.image_size, args.texts)
     rows = report(result)
     if args.json:
         args.json.write_text(json.dumps({"machine": machine(), **result, "rows": rows}, indent=1))

@@ -18,7 +18,7 @@ other processes' load falls on both alike. Goal: (b) >= 0.85 x (a); the ratio (c
 rendering costs.
 
     .venv/bin/python benchmarks/bench_grove.py [--updates 10] [--repeats 2] [--num-envs 64] [--skip-render]
-    .venv/bin/python benchmarks/bench_grove.py --smoke  # 4 environments, one update each (seconds; for tests)
+    .venv/bin/python benchmarks/bench_grove.py --smoke  # 4 environments, one update each, a tiny CLIP (for tests)
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from pose2clip.gl import prepare_gl
 prepare_gl(default_backend="osmesa")  # headless GL for (c), chosen before anything imports mujoco
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_envs import machine  # noqa: E402  (one machine line for every grove benchmark)
+from smoke_clip import tiny_clip_config  # noqa: E402  (the --smoke run's CLIP)
 
 from grove_rl.ppo.config import PPOConfig  # noqa: E402
 from grove_rl.ppo.train import train  # noqa: E402
@@ -131,11 +132,14 @@ def main() -> None:
         return
     from pose2clip.render.clip_encoder import ClipImageEncoder
 
-    encoder = ClipImageEncoder("ViT-B-32", pretrained="random", batch_size=64)
+    with tempfile.TemporaryDirectory() as tmp:
+        clip_model = tiny_clip_config(tmp) if args.smoke else "ViT-B-32"
+        encoder = ClipImageEncoder(clip_model, pretrained="random", batch_size=64)
     render = RenderClipReward.from_instruction("humanoid15", "raise both arms", encoder)
     c = ppo_steps_per_second(render, num_envs * 2, num_envs, num_steps=2)
     render.close()
-    print(f"{'(c) render + CLIP R_V (5 views, ViT-B-32)':44s} {c:7.2f} env-steps/s ({num_envs} environments)")
+    label = f"(c) render + CLIP R_V (5 views, {Path(clip_model).stem})"
+    print(f"{label:44s} {c:7.2f} env-steps/s ({num_envs} environments)")
     print(f"(c) / (b) = {c / statistics.median(figures['b']):.2e}: Pose2CLIP's GROVE reward trains "
           f"{statistics.median(figures['b']) / c:.0f}x faster")
 

@@ -20,7 +20,7 @@ One run prints, each next to the naive way measured in the same run:
 
     .venv/bin/python benchmarks/bench_model.py [--kmeans-points 1700000] [--threads 1]
     .venv/bin/python benchmarks/bench_model.py --skip render training kmeans encodings  # inference only
-    .venv/bin/python benchmarks/bench_model.py --smoke  # every part at tiny sizes (seconds; for tests)
+    .venv/bin/python benchmarks/bench_model.py --smoke  # every part at tiny sizes, a tiny CLIP (seconds; for tests)
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from pathlib import Path
 import torch
 
 from pose2clip.model.clustering import MINIBATCH_ABOVE
+from smoke_clip import tiny_clip_config  # benchmarks/: the --smoke run's CLIP
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,7 @@ def bench_inference(min_seconds: float = 1.0) -> dict:
     return out
 
 
-def bench_render_encode(repeats: int = 3) -> dict:
+def bench_render_encode(repeats: int = 3, clip_model: str = "ViT-B-32") -> dict:
     """Seconds per pose of the naive way: render 5 views with the project's renderer, then CLIP them."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
     from pose2clip.testing.generator import random_poses
@@ -121,7 +122,7 @@ def bench_render_encode(repeats: int = 3) -> dict:
     from pose2clip.render.views import RenderSpec, ViewRenderer
 
     renderer = ViewRenderer(RenderSpec())
-    encoder = ClipImageEncoder("ViT-B-32", "random", device="cpu")
+    encoder = ClipImageEncoder(clip_model, "random", device="cpu")
     poses = random_poses(repeats + 1, seed=1).arrays()
     one = lambda i: encoder.encode(renderer.render({k: v[i : i + 1] for k, v in poses.items()})[0])  # noqa: E731
     one(repeats)  # warm-up
@@ -136,7 +137,7 @@ def bench_render_encode(repeats: int = 3) -> dict:
     renderer.close()
     return {"render_encode_s_per_pose": total_s, "render_only_s_per_pose": render_s,
             "renderer": "pose2clip.render ViewRenderer (mannequin, pyrender OSMesa, 5 x 224x224)",
-            "encoder": "open_clip ViT-B-32 pretrained=None (random weights), fp32, 5 images"}
+            "encoder": f"open_clip {Path(clip_model).stem} pretrained=None (random weights), fp32, 5 images"}
 
 
 class ItemByItem(torch.utils.data.Dataset):
@@ -285,7 +286,8 @@ def main() -> None:
             results["inference"] = bench_inference(sizes.min_seconds)
             print("inference:", json.dumps(results["inference"], indent=1), flush=True)
         if "render" not in args.skip:
-            results["render"] = bench_render_encode(sizes.render_repeats)
+            clip_model = tiny_clip_config(work) if args.smoke else "ViT-B-32"
+            results["render"] = bench_render_encode(sizes.render_repeats, clip_model)
             inf = results.get("inference", {})
             if inf:
                 per_pose = results["render"]["render_encode_s_per_pose"]
