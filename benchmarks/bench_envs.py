@@ -1,16 +1,27 @@
-"""Environment-step throughput of grove_rl's batched MuJoCo layer against the naive way, and PPO time.
+"""Environment-step throughput of grove_rl's batched MuJoCo layer against the raw physics bound and the naive way.
 
-One run prints, per embodiment, env-steps/s (summed over environments) of:
-- ``batched``: ``BatchedMujocoEnv``, all environments in one ``mujoco.rollout`` call per step
-  (threads: one per core);
-- ``batched-1thread``: the same with the rollout on the calling thread only;
-- ``gym-sync``: gymnasium's ``SyncVectorEnv`` over single environments of the same model and
-  rules (``SingleMujocoEnv``), stepped one after another: the naive way;
-- for ant, cartpole and humanoid_v5 also gymnasium's own ``Ant-v5`` / ``InvertedPendulum-v5`` /
-  ``Humanoid-v5`` (the same MJCF files) in a ``SyncVectorEnv``.
-Then the wall time of PPO for 100k environment steps on Ant (64 envs x 32 steps a rollout).
+One run prints:
 
-    .venv/bin/python benchmarks/bench_envs.py [--num-envs 64] [--steps 100] [--ppo-steps 100000]
+1. Per embodiment (humanoid15, humanoid15_held, ant, cartpole, anymal_c, humanoid_v5), with
+   ``--num-envs`` environments on ``--threads`` rollout threads (default: one per core), random
+   actions and the expert reward:
+   - ``bound``: the raw physics, one ``mujoco.rollout`` call per control step with the same
+     model, substeps, threads and actions and nothing else (no reward, observation, sensor
+     conversion, termination or reset), writing into preallocated arrays;
+   - ``env``: ``BatchedMujocoEnv.step`` (reward, body state, observation, flags, autoreset);
+   - ``env / bound``: the env's share of the bound (wall clock), and the same from CPU time,
+     which a busy machine disturbs less.
+   The two alternate step by step on the same states: before each timed bound call the bound's
+   state rows are set to the env's current ones (untimed), so both do the same physics (the
+   same contacts, the same fresh rows after a reset) and see the same machine load. Each of
+   ``--blocks`` blocks of ``--steps`` steps gives a ratio; the median is printed.
+2. The batched layer against gymnasium's ``SyncVectorEnv`` over single environments of the same
+   model and rules (``SingleMujocoEnv``, the naive way) and, for ant, cartpole and humanoid_v5,
+   gymnasium's own ``Ant-v5`` / ``InvertedPendulum-v5`` / ``Humanoid-v5`` (the same MJCF files).
+3. The wall time of PPO for ``--ppo-steps`` environment steps on Ant (64 envs x 32 steps a rollout).
+
+    .venv/bin/python benchmarks/bench_envs.py [--num-envs 64] [--threads N] [--steps 50] [--blocks 7]
+        [--naive-steps 100] [--ppo-steps 100000] [--embodiments a,b] [--parts bound,naive,ppo] [--smoke]
 """
 
 from __future__ import annotations
@@ -24,13 +35,17 @@ from pathlib import Path
 
 import gymnasium
 import mujoco
+import mujoco.rollout
 import numpy as np
 import torch
 
 from grove_rl.envs import EMBODIMENTS
+from grove_rl.envs.batched import BatchedMujocoEnv
+from grove_rl.envs.physics import default_threads
 from grove_rl.factory import make_env, make_vector_env
 from grove_rl.ppo import PPOConfig, train
 
+BOUND_EMBODIMENTS = ("humanoid15", "humanoid15_held", "ant", "cartpole", "anymal_c", "humanoid_v5")
 GYMNASIUM_TWINS = {"ant": "Ant-v5", "cartpole": "InvertedPendulum-v5", "humanoid_v5": "Humanoid-v5"}
 
 
@@ -48,6 +63,72 @@ def machine() -> str:
             f"gymnasium {gymnasium.__version__}, torch {torch.__version__} ({torch.get_num_threads()} thread)")
 
 
+class PhysicsBound:
+    """One bare ``mujoco.rollout`` call per control step for ``env``'s model, substeps and threads."""
+
+    def __init__(self, env: BatchedMujocoEnv) -> None:
+        m, n, k = env.model, env.num_envs, env.embodiment.frame_skip
+        self.env = env
+        self.rollout = mujoco.rollout.Rollout(nthread=env.nthread)
+        self.models = [m] * n
+        self.datas = [mujoco.MjData(m) for _ in range(max(1, env.nthread))]
+        self.offset, self.scale = env.embodiment.control_map(m)
+        nstate = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        self.state = np.zeros((n, nstate))
+        self.control = np.zeros((n, k, m.nu))
+        self.traj_state = np.zeros((n, k, nstate))
+        self.traj_sensor = np.zeros((n, k, m.nsensordata))
+
+    def load(self) -> None:
+        """Start the next step from the env's current states (not timed)."""
+        self.state[:] = self.env.physics_state
+
+    def step(self, actions: np.ndarray) -> None:
+        """The physics of one control step: actions to controls, ``frame_skip`` substeps, the last state kept."""
+        self.control[:] = (self.offset + self.scale * np.clip(actions, -1.0, 1.0))[:, None, :]
+        self.rollout.rollout(
+            self.models, self.datas, self.state, self.control,
+            control_spec=mujoco.mjtState.mjSTATE_CTRL.value, skip_checks=True,
+            nstep=self.env.embodiment.frame_skip, state=self.traj_state, sensordata=self.traj_sensor,
+        )
+        self.state[:] = self.traj_state[:, -1]
+
+    def close(self) -> None:
+        """Stop the rollout thread pool."""
+        self.rollout.close()
+
+
+def bench_bound(name: str, num_envs: int, threads: int, steps: int, blocks: int) -> dict[str, float]:
+    """Env-steps/s of the bound and of the env, alternating step by step; medians over ``blocks``."""
+    env = make_vector_env(name, num_envs, nthread=threads)
+    bound = PhysicsBound(env)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    rows: list[tuple[float, float, float, float]] = []
+    resets = 0
+    for block in range(blocks + 1):  # block 0 warms up
+        walls, cpus = [0.0, 0.0], [0.0, 0.0]
+        for actions in rng.uniform(-1, 1, (steps, num_envs, env.model.nu)).astype(np.float32):
+            bound.load()
+            wall0, cpu0 = time.perf_counter(), time.process_time()
+            bound.step(actions)
+            wall1, cpu1 = time.perf_counter(), time.process_time()
+            _, _, terminated, truncated, _ = env.step(actions)
+            wall2, cpu2 = time.perf_counter(), time.process_time()
+            walls[0] += wall1 - wall0
+            walls[1] += wall2 - wall1
+            cpus[0] += cpu1 - cpu0
+            cpus[1] += cpu2 - cpu1
+            resets += int((terminated | truncated).sum()) if block else 0
+        if block:
+            rows.append((steps * num_envs / walls[0], steps * num_envs / walls[1], walls[0] / walls[1], cpus[0] / cpus[1]))
+    bound.close()
+    env.close()
+    bound_rate, env_rate, wall_share, cpu_share = np.median(np.array(rows), axis=0)
+    return {"bound": bound_rate, "env": env_rate, "share": wall_share, "cpu_share": cpu_share,
+            "resets": resets / (steps * blocks)}
+
+
 def steps_per_second(env: gymnasium.vector.VectorEnv, actions: np.ndarray) -> float:
     """Env-steps/s of ``env`` over the pre-drawn ``actions`` (steps, num_envs, act_dim), after a warm-up step."""
     env.reset(seed=0)
@@ -60,8 +141,8 @@ def steps_per_second(env: gymnasium.vector.VectorEnv, actions: np.ndarray) -> fl
     return (len(actions) - 1) * actions.shape[1] / elapsed
 
 
-def bench_embodiment(name: str, num_envs: int, steps: int) -> dict[str, float]:
-    """The throughputs of every variant for one embodiment, on the same random actions."""
+def bench_naive(name: str, num_envs: int, steps: int) -> dict[str, float]:
+    """The throughputs of the batched layer and the naive ways for one embodiment, on the same random actions."""
     probe = make_vector_env(name, 1)
     act_dim = probe.single_action_space.shape[0]
     probe.close()
@@ -87,25 +168,56 @@ def bench_ppo(total_steps: int) -> tuple[float, float]:
         return time.perf_counter() - start, result.final_expert_return
 
 
+def bound_table(names: list[str], num_envs: int, threads: int, steps: int, blocks: int) -> None:
+    """Print part 1: the env layer against the raw physics bound, per embodiment."""
+    print(f"\n1. env layer vs raw physics bound: {num_envs} envs, {threads} rollout threads, random actions, "
+          f"expert reward; median of {blocks} blocks of {steps} steps, bound and env alternating on the same states")
+    print(f"{'embodiment':<16} {'bound steps/s':>14} {'env steps/s':>12} {'env/bound':>10} {'(CPU time)':>11} {'resets/step':>12}")
+    for name in names:
+        r = bench_bound(name, num_envs, threads, steps, blocks)
+        print(f"{name:<16} {r['bound']:>14.0f} {r['env']:>12.0f} {r['share']:>9.0%} {r['cpu_share']:>11.0%} {r['resets']:>12.2f}")
+
+
+def naive_table(num_envs: int, steps: int) -> None:
+    """Print part 2: the batched layer against gymnasium's sync vector env, per embodiment."""
+    print(f"\n2. batched layer vs the naive way: {num_envs} envs, random actions, {steps} vector steps each")
+    print(f"{'embodiment':<16} {'variant':<32} {'steps/s':>10} {'vs gym-sync':>12}")
+    for name in EMBODIMENTS:
+        results = bench_naive(name, num_envs, steps)
+        naive = results["gym-sync"]
+        for variant, rate in results.items():
+            print(f"{name:<16} {variant:<32} {rate:>10.0f} {rate / naive:>11.2f}x")
+
+
 def main() -> None:
     """Run every benchmark once and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num-envs", type=int, default=64)
-    parser.add_argument("--steps", type=int, default=100, help="vector steps per measurement")
+    parser.add_argument("--threads", type=int, default=None, help="rollout threads (default: one per core)")
+    parser.add_argument("--steps", type=int, default=50, help="vector steps per block of the bound comparison")
+    parser.add_argument("--blocks", type=int, default=7, help="blocks of the bound comparison (median)")
+    parser.add_argument("--naive-steps", type=int, default=100, help="vector steps per naive-way measurement")
     parser.add_argument("--ppo-steps", type=int, default=100_000)
+    parser.add_argument("--embodiments", default=",".join(BOUND_EMBODIMENTS), help="embodiments of part 1 (comma-separated)")
+    parser.add_argument("--parts", default="bound,naive,ppo", help="which of bound, naive, ppo to run (comma-separated)")
+    parser.add_argument("--smoke", action="store_true", help="tiny sizes (seconds), the same measurements")
     args = parser.parse_args()
+    if args.smoke:
+        args.num_envs, args.steps, args.blocks, args.naive_steps, args.ppo_steps = 8, 5, 2, 4, 2048
+    threads = default_threads(args.num_envs) if args.threads is None else args.threads
     torch.set_num_threads(1)
+    parts = set(args.parts.split(","))
+    if parts - {"bound", "naive", "ppo"}:
+        parser.error(f"--parts takes bound, naive and ppo, got {args.parts!r}")
     print(f"machine: {machine()}")
-    print(f"env-steps/s with {args.num_envs} environments, random actions, {args.steps} vector steps each")
-    print(f"{'embodiment':<12} {'variant':<32} {'steps/s':>10} {'vs gym-sync':>12}")
-    for name in EMBODIMENTS:
-        results = bench_embodiment(name, args.num_envs, args.steps)
-        naive = results["gym-sync"]
-        for variant, rate in results.items():
-            print(f"{name:<12} {variant:<32} {rate:>10.0f} {rate / naive:>11.2f}x")
-    wall, final = bench_ppo(args.ppo_steps)
-    print(f"PPO on ant, {args.ppo_steps} env steps (64 envs x 32 steps a rollout, 5 epochs x 4 minibatches): "
-          f"{wall:.1f} s wall, {args.ppo_steps / wall:.0f} steps/s, final expert return {final:.1f}")
+    if "bound" in parts:
+        bound_table(args.embodiments.split(","), args.num_envs, threads, args.steps, args.blocks)
+    if "naive" in parts:
+        naive_table(args.num_envs, args.naive_steps)
+    if "ppo" in parts:
+        wall, final = bench_ppo(args.ppo_steps)
+        print(f"\n3. PPO on ant, {args.ppo_steps} env steps (64 envs x 32 steps a rollout, 5 epochs x 4 minibatches): "
+              f"{wall:.1f} s wall, {args.ppo_steps / wall:.0f} steps/s, final expert return {final:.1f}")
 
 
 if __name__ == "__main__":

@@ -123,7 +123,9 @@ class BatchedMujocoEnv(VectorEnv):
         return self.physics.physics_state
 
     def _body_arrays(self) -> BodyArrays:
-        return BodyArrays.from_sensordata(self.physics.sensordata, self._sensor_adr, len(self.embodiment.body_names))
+        """The body arrays of the current states (the backend's sensors read on first use)."""
+        physics = self.physics
+        return BodyArrays(lambda: physics.sensordata, self._sensor_adr, len(self.embodiment.body_names))
 
     def body_state(self, arrays: BodyArrays | None = None) -> BodyState:
         """The per-body state of all environments as float32 torch tensors (see ``BodyState``).

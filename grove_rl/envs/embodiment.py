@@ -8,6 +8,7 @@ the observation and the fall test.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -31,23 +32,51 @@ def _sensor_name(body: str, sensor_type: mujoco.mjtSensor) -> str:
     return f"grove_{body}_{int(sensor_type)}"
 
 
-@dataclass(frozen=True)
 class BodyArrays:
-    """Numpy view of the per-body state of N environments (world frame; see ``body_state``)."""
+    """Numpy views (N, B, ...) of the per-body state of N environments (world frame; see ``body_state``).
 
-    pos: np.ndarray
-    quat: np.ndarray
-    lin_vel: np.ndarray
-    ang_vel: np.ndarray
+    Fields ``pos`` (N, B, 3), ``quat`` (N, B, 4), ``lin_vel`` (N, B, 3), ``ang_vel`` (N, B, 3) are
+    views of the sensor block of :meth:`Embodiment.build_model` starting at ``address``.
+    ``sensordata`` (a callable returning the (N, nsensordata) array) is called on the first
+    use of a field, so an observation or fall test that never looks at the bodies never makes
+    the physics evaluate them (the body sensors of freshly reset rows are computed on demand).
+    """
+
+    def __init__(self, sensordata: Callable[[], np.ndarray], address: int, nbody: int) -> None:
+        self._sensordata, self._address, self._nbody = sensordata, address, nbody
 
     @staticmethod
     def from_sensordata(sensordata: np.ndarray, address: int, nbody: int) -> BodyArrays:
-        """Views (no copy) of the sensor block of :meth:`Embodiment.build_model` in ``sensordata`` (N, ...)."""
-        views, start = [], address
+        """The body arrays of an (N, nsensordata) sensor array at hand."""
+        return BodyArrays(lambda: sensordata, address, nbody)
+
+    @functools.cached_property
+    def _views(self) -> tuple[np.ndarray, ...]:
+        data, views, start = self._sensordata(), [], self._address
         for _, width in _BODY_SENSORS:
-            views.append(sensordata[:, start : start + width * nbody].reshape(len(sensordata), nbody, width))
-            start += width * nbody
-        return BodyArrays(*views)
+            views.append(data[:, start : start + width * self._nbody].reshape(len(data), self._nbody, width))
+            start += width * self._nbody
+        return tuple(views)
+
+    @property
+    def pos(self) -> np.ndarray:
+        """Body frame origins (N, B, 3)."""
+        return self._views[0]
+
+    @property
+    def quat(self) -> np.ndarray:
+        """Body frame orientations (N, B, 4), (w, x, y, z)."""
+        return self._views[1]
+
+    @property
+    def lin_vel(self) -> np.ndarray:
+        """Linear velocities of the body frame origins (N, B, 3)."""
+        return self._views[2]
+
+    @property
+    def ang_vel(self) -> np.ndarray:
+        """Angular velocities of the bodies (N, B, 3)."""
+        return self._views[3]
 
 
 ObserveFn = Callable[[np.ndarray, np.ndarray, BodyArrays], np.ndarray]

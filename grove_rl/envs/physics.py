@@ -80,6 +80,9 @@ class MujocoPhysics:
         self.frame_skip = frame_skip
         self.nthread = default_threads(num_envs) if nthread is None else nthread
         self._rollout: mujoco.rollout.Rollout | None = mujoco.rollout.Rollout(nthread=self.nthread)
+        # Two chunks of rows per thread: 2-10% less time in rollout than its default of ten (fewer
+        # tasks for the pool), most for cheap models (cartpole); benchmarks/bench_envs.py.
+        self._chunk_size = max(1, num_envs // (2 * max(1, self.nthread)))
         self._models = [model] * num_envs  # rollout's unchecked path takes one model per row
         self._datas = [mujoco.MjData(model) for _ in range(max(1, self.nthread))]
         self._scratch = mujoco.MjData(model)
@@ -91,6 +94,7 @@ class MujocoPhysics:
         self._traj_state = np.zeros((num_envs, k, self._nstate))
         self._traj_sensor = np.zeros((num_envs, k, m.nsensordata))
         self._sensors = np.zeros((num_envs, m.nsensordata))
+        self._stale = np.zeros(num_envs, dtype=bool)  # rows set since the last step: sensors not yet evaluated
         self._qpos_slice = slice(1, 1 + m.nq)  # FULLPHYSICS layout: time, qpos, qvel, act, ...
         self._qvel_slice = slice(1 + m.nq, 1 + m.nq + m.nv)
         self._check_state_layout()
@@ -122,6 +126,8 @@ class MujocoPhysics:
     @property
     def sensordata(self) -> np.ndarray:
         """Sensor values (N, nsensordata), timed as the module docstring says."""
+        if self._stale.any():
+            self._evaluate_stale()
         return self._sensors
 
     @property
@@ -137,29 +143,37 @@ class MujocoPhysics:
         self._rollout.rollout(
             self._models, self._datas, self._state, self._control,
             control_spec=mujoco.mjtState.mjSTATE_CTRL.value, skip_checks=True,
-            nstep=self.frame_skip, state=self._traj_state, sensordata=self._traj_sensor,
+            nstep=self.frame_skip, state=self._traj_state, sensordata=self._traj_sensor, chunk_size=self._chunk_size,
         )
         self._state[:] = self._traj_state[:, -1]
         self._sensors[:] = self._traj_sensor[:, -1]
+        self._stale[:] = False
 
     def set_rows(self, rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Put rows ``rows`` (k,) in states ``qpos`` (k, nq), ``qvel`` (k, nv), forward-evaluated.
 
-        The rows are built in numpy (the default state with these positions and velocities);
-        only loading each into an ``MjData``, normalising its quaternions and ``mj_forward``
-        run per row.
+        The rows are built in numpy (the default state with these positions and velocities,
+        quaternions normalised in place); their sensors are computed when ``sensordata`` is
+        next read (one ``mj_forward`` per row), which an autoreset before the next ``step``
+        often never does.
         """
-        m, d, state = self.model, self._scratch, self._state
+        state = self._state
         state[rows] = self._default_state
         state[rows, self._qpos_slice] = qpos
         state[rows, self._qvel_slice] = qvel
-        for row in rows.tolist():
-            mujoco.mj_setState(m, d, state[row], STATE_SPEC)
-            if self._has_quaternions:
-                mujoco.mj_normalizeQuat(m, d.qpos)
-                state[row, self._qpos_slice] = d.qpos
+        if self._has_quaternions:
+            for row in rows.tolist():
+                mujoco.mj_normalizeQuat(self.model, state[row, self._qpos_slice])
+        self._stale[rows] = True
+
+    def _evaluate_stale(self) -> None:
+        """Forward-evaluate the rows set since the last step, for their sensors."""
+        m, d = self.model, self._scratch
+        for row in np.flatnonzero(self._stale).tolist():
+            mujoco.mj_setState(m, d, self._state[row], STATE_SPEC)
             mujoco.mj_forward(m, d)
             self._sensors[row] = d.sensordata
+        self._stale[:] = False
 
     def close(self) -> None:
         """Stop the rollout thread pool."""
