@@ -81,6 +81,25 @@ def test_rot6d_is_continuous_where_euler_wraps():
     assert np.abs(np.diff(rot6d, axis=0)).max() < 0.02
 
 
+def test_amp15_euler_writes_an_elbow_bent_past_90_degrees_one_way_whatever_the_rounding():
+    """A bend about y past 90 degrees has Euler x = z = +-pi, the sign set by rounding; amp15_euler writes +pi."""
+    bend = torch.as_tensor(Rotation.from_euler("y", 2.0).as_matrix())
+    wobble = [torch.as_tensor(Rotation.from_euler("xz", [sx * 1e-7, sz * 1e-7]).as_matrix()) for sx in (-1, 1)
+              for sz in (-1, 1)]
+    rotations = torch.eye(3, dtype=torch.float64).repeat(len(wobble), 15, 1, 1)
+    elbow = AMP15_BODY_NAMES.index("right_lower_arm")
+    rotations[:, elbow] = torch.stack([bend @ w for w in wobble])
+    raw = pose2clip.rotations.matrix_to_euler(rotations[:, elbow], "xyz")
+    assert (raw[:, 0] < 0).any() and (raw[:, 0] > 0).any()  # scipy's convention splits them 2 pi apart
+    euler = encode_rotations(rotations, "amp15_euler").reshape(-1, 15, 3)[:, elbow]
+    assert torch.allclose(euler, torch.tensor([np.pi, np.pi - 2.0, np.pi], dtype=euler.dtype), atol=1e-6)
+    assert encodings.EULER_WRAP_TOL == 1e-3
+    near = torch.tensor([-np.pi + 0.5e-3, -np.pi + 2e-3, np.pi])
+    assert torch.allclose(encodings.unwrap_near_minus_pi(near), torch.tensor([np.pi + 0.5e-3, -np.pi + 2e-3, np.pi]))
+    rot6d = encode_rotations(rotations, "amp15_rot6d").reshape(-1, 15, 6)[:, elbow]
+    assert torch.allclose(rot6d, rot6d[:1].expand_as(rot6d), atol=1e-6)  # no jump to remove there
+
+
 def test_single_pose_and_mapping_input(poses):
     one = {"root_orient": poses.root_orient[0], "body_pose": poses.body_pose[0], "transl": poses.transl[0]}
     assert np.allclose(encode_poses(one, "smpl24_euler_height"), encode_poses(poses, "smpl24_euler_height")[:1])

@@ -42,6 +42,10 @@ SMPL rest pose).
     ==================  ============  =======================================
 
     Each composed rotation is then written as Euler ``"xyz"`` (3 values) or 6-D (6 values).
+    ``amp15_euler``'s angles lie in (-pi + 1e-3, pi + 1e-3]: an angle within 1e-3 rad above -pi
+    is written as its +pi equivalent (:func:`unwrap_near_minus_pi`), so that an elbow bent past
+    90 degrees (outer angles at +-pi exactly) gets one value from a simulator and from the
+    canonical pose alike; the smpl24 Euler encoding keeps scipy's (-pi, pi].
     A simulated body's rotation must be given relative to its parent body in the same frames
     (y-up, the body facing +z, its left at +x, rest pose = SMPL's T-pose) to produce the same
     vector; :func:`encode_rotations` turns such rotation matrices (torch) into the encoding, and
@@ -56,6 +60,7 @@ tensor; what ``Pose2CLIP.encode`` uses) and :func:`encode_poses`, its numpy face
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
@@ -193,6 +198,25 @@ def amp15_rotations(local: "torch.Tensor") -> "torch.Tensor":
     return product
 
 
+#: ``amp15_euler`` writes an angle within this many radians above -pi as its +pi equivalent (see
+#: :func:`unwrap_near_minus_pi`).
+EULER_WRAP_TOL = 1e-3
+
+
+def unwrap_near_minus_pi(angles: "torch.Tensor") -> "torch.Tensor":
+    """Euler angles with those in (-pi, -pi + EULER_WRAP_TOL) moved up by 2 pi, so that range is (-pi + tol, pi + tol].
+
+    An elbow bent past 90 degrees is a turn about one axis that Euler ``"xyz"`` writes with both
+    outer angles at +-pi exactly, the sign set by rounding: computed from a simulator's float32
+    state and from the canonical pose, the same bend came out 2 pi apart (52 of 128 random
+    humanoid poses). Moving the cut off +-pi puts such rotations on one side, whichever way
+    they were computed; only angles within ``EULER_WRAP_TOL`` (0.06 degrees) of -pi change.
+    """
+    import torch
+
+    return torch.where(angles < -math.pi + EULER_WRAP_TOL, angles + 2 * math.pi, angles)
+
+
 def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "torch.Tensor | None" = None) -> "torch.Tensor":
     """The encoding from local rotation matrices in torch (any device, batched; for simulators).
 
@@ -213,7 +237,12 @@ def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "tor
     joints = spec.num_rotations
     if rotations.ndim != 4 or rotations.shape[1:] != (joints, 3, 3):
         raise EncodingError(f"rotations: expected shape (N, {joints}, 3, 3) for {encoding!r}, found {tuple(rotations.shape)}")
-    values = matrix_to_euler(rotations, "xyz") if spec.rotation == "euler" else matrix_to_rot6d(rotations)
+    if spec.rotation == "rot6d":
+        values = matrix_to_rot6d(rotations)
+    else:
+        values = matrix_to_euler(rotations, "xyz")
+        if spec.bodies == "amp15":
+            values = unwrap_near_minus_pi(values)
     columns = [values.reshape(len(rotations), -1)]
     if spec.uses_height:
         if root_height is None:
