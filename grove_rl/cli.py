@@ -3,6 +3,7 @@
     grove train --env ant --reward expert [--task T] [--total-steps N] [--num-envs N] [--seed S] -o RUN_DIR
     grove train --env humanoid15 --reward grove --instruction "raise both arms" --pose2clip CKPT --llm MODEL -o RUN_DIR
     grove train --env humanoid15_held --reward semantic --goal-pose arms_raised --pose2clip CKPT -o RUN_DIR
+    grove train --env humanoid15 --physics warp [--physics-device cuda] --num-envs 4096 -o RUN_DIR   # MuJoCo Warp
     grove play RUN_DIR -o out.mp4
     grove envs
 

@@ -7,9 +7,10 @@ The model is the embodiment's ``MjModel`` (with its body sensor block) put on th
 ``mjw.put_model``; one ``mjw.Data`` holds every world. It needs the optional extra
 ``pip install .[warp]`` (``mujoco-warp`` and ``warp-lang``).
 
-Devices: ``"cpu"`` (Warp's CPU device: slow, for tests) or ``"cuda"`` / ``"cuda:N"``. On CUDA the
-``frame_skip`` physics steps of one ``step`` are captured once into a CUDA graph and replayed.
-What crosses to the host per environment step is what the env's numpy interface forces: the
+Devices: ``"cpu"`` (Warp's CPU device: slow, for tests) or ``"cuda"`` / ``"cuda:N"``. The launches
+of a step (``frame_skip`` physics steps), of a reset and of a state read are captured once (a CUDA
+graph, or Warp's CPU graph: 20x faster than issuing MuJoCo Warp's hundreds of launches per physics
+step from Python) and replayed. What crosses to the host per environment step is what the env's numpy interface forces: the
 controls in (N x nu float32), and, when the env reads them, qpos, qvel and sensordata out
 (plus the FULLPHYSICS rows and a per-world overflow flag), each copied once per step into
 pinned host buffers. :meth:`WarpPhysics.tensors` hands the same arrays to torch on the device
@@ -18,6 +19,9 @@ without a copy, for a device-resident consumer.
 Differences from the C backend: MuJoCo Warp computes in float32 (the C backend in float64);
 its worlds keep the solver's warm start from one control step to the next (``mujoco.rollout``
 cold-starts every ``step``), so states agree to float32 and solver tolerance, not bit for bit.
+With pyramidal friction cones (ant, humanoid15) frictional ground contacts differ more: MuJoCo Warp
+builds a contact's tangent frame from its normal alone, C MuJoCo orients it along a capsule's axis,
+and the pyramid's edges follow the tangents (elliptic cones, as ANYmal's, do not depend on them).
 A row whose state becomes non-finite stays so until the env resets it (C MuJoCo resets such a
 row's data itself with a warning). ``set_rows`` forward-evaluates every world (MuJoCo Warp has no
 per-world forward), then puts back the sensors of the rows it did not set: about the cost of one
@@ -47,8 +51,8 @@ except ImportError:  # pragma: no cover - exercised where the extra is not insta
     wp = None
 
 INSTALL_HINT = "pip install '.[warp]' (mujoco-warp and warp-lang)"
-#: Constraint rows per world: MuJoCo Warp's default (64 for these models) left no margin over the
-#: 43 rows measured with C MuJoCo on humanoid15_held under random actions; overflowed rows are dropped.
+#: Constraint rows per world: MuJoCo Warp's default (64 for these models) left little margin over the
+#: 43 rows measured with C MuJoCo on humanoid15_held under random actions (an overflow raises).
 DEFAULT_NJMAX = 128
 
 
@@ -201,7 +205,8 @@ class _HostView:
             if self._fill is not None:
                 self._fill()
             if self._host is not self._array:
-                wp.copy(self._host, self._array)  # synchronous device -> pinned host copy
+                wp.copy(self._host, self._array)  # device -> pinned host, asynchronous on the device's stream
+                wp.synchronize_device(self._array.device)
             self._value = self._host.numpy().astype(np.float64)
         return self._value
 
