@@ -10,7 +10,7 @@ import time
 import pytest
 from llm_server import Reply, scripted_server
 
-from grove_rl.llm.api import FUNCTION_NAME, PARAMETERS, TEMPLATE, constants_for
+from grove_rl.llm.api import FUNCTION_NAME, PARAMETERS, constants_for, reward_arguments, template
 from grove_rl.llm.cache import CacheKey, RewardCodeCache, prompt_hash
 from grove_rl.llm.client import (
     CodeExtractionError,
@@ -43,6 +43,27 @@ HOSTILE = f'''import os
 GARBAGE = "I am sorry, I cannot help with rewards today."
 
 
+@pytest.mark.parametrize("embodiment", ["humanoid15", "ant", "cartpole", "anymal_c"])
+def test_the_template_names_a_body_of_each_embodiment_and_the_sandbox_runs_it(embodiment):
+    """Not humanoid-only: the template's example term reads the embodiment's first body, and it runs as given."""
+    import torch
+
+    from grove_rl.factory import make_vector_env
+    from grove_rl.llm.sandbox import compile_reward
+
+    constants = constants_for(embodiment)
+    root = next(iter(constants.body_index))
+    text = "\n".join(m["content"] for m in build_messages(embodiment, "stand tall"))
+    assert template(root).strip() in text and f"BODY[{root!r}]" in text
+    env = make_vector_env(embodiment, 2, nthread=0)
+    env.reset(seed=0)
+    state = env.body_state()
+    reward = compile_reward(template(root), constants, reward_arguments(state, torch.zeros(2, env.model.nu)))
+    expected = torch.exp(-torch.abs(state.pos[:, constants.body_index[root], 2] - 1.0) / 0.5)
+    assert torch.allclose(reward(state, torch.zeros(2, env.model.nu)), expected)
+    env.close()
+
+
 def fenced(code: str, prose: str = "Here is the reward function:") -> str:
     """An answer the way chat models write one: prose, then the code in a python fence."""
     return f"{prose}\n\n```python\n{code}```\n\nThe temperature sets how sharp the term is."
@@ -67,7 +88,7 @@ def test_prompt_has_the_seven_parts_in_order_with_bodies_signature_and_instructi
     assert messages[0]["content"].startswith("## Role")
     for name, index in constants_for("humanoid15").body_index.items():
         assert f"'{name}': {index}" in text and f"{index} {name}" in text
-    assert SIGNATURE in text and TEMPLATE.strip() in text
+    assert SIGNATURE in text and template("pelvis").strip() in text
     for name in PARAMETERS:
         assert f"- `{name}`: " in text
     instruction = text[text.index("## Instruction"):]

@@ -40,12 +40,17 @@ PARAMETER_DOCS: dict[str, str] = {
     "action": "(N, nu) the actions just applied, in [-1, 1]",
 }
 
-#: The code template shown to the LLM: the exact signature, temperatures, components.
-TEMPLATE = f'''def {FUNCTION_NAME}({", ".join(PARAMETERS)}):
+def template(body: str) -> str:
+    """The code template shown to the LLM: the exact signature, a named temperature, the components.
+
+    Its example term reads body ``body``, which must be one the embodiment has (the prompt names
+    its first body, the root: ``pelvis``, ``torso``, ``cart``, ``base``).
+    """
+    return f'''def {FUNCTION_NAME}({", ".join(PARAMETERS)}):
     """Reward for the instruction, one value per environment."""
-    head_height = pos[:, BODY["head"], 2]
+    body_height = pos[:, BODY[{body!r}], 2]
     temperature_height = 0.5  # one named temperature per transformed term
-    height = torch.exp(-torch.abs(head_height - 1.6) / temperature_height)
+    height = torch.exp(-torch.abs(body_height - 1.0) / temperature_height)
     total = height
     return total, {{"height": height}}
 '''

@@ -15,7 +15,7 @@ The facts come from their owners: the frames and state tensors from
 from __future__ import annotations
 
 from grove_rl.describe import describe_embodiment
-from grove_rl.llm.api import FUNCTION_NAME, PARAMETER_DOCS, TEMPLATE, constants_for
+from grove_rl.llm.api import FUNCTION_NAME, PARAMETER_DOCS, constants_for, template
 from grove_rl.llm.sandbox import ALLOWED_TORCH, SANDBOX_RULES
 
 #: The seven parts, in order; each is a ``## <part>`` heading of the prompt.
@@ -93,9 +93,9 @@ def build_messages(embodiment: str, instruction: str, feedback: str | None = Non
     bodies = (
         "The agent's bodies by name and index along the B axis of `pos`, `quat`, `lin_vel` and "
         f"`ang_vel`:\nBODY = {names['BODY']!r}")
-    template = (
+    code_template = (
         "Complete this template; keep the signature exactly as it is (the example term shows the "
-        f"shape of the code, not the task):\n{_fenced(TEMPLATE)}")
+        f"shape of the code, not the task):\n{_fenced(template(next(iter(constants.body_index))))}")
     principles = "\n".join(f"{i}. {rule}" for i, rule in enumerate((
         "Other reward components already keep the agent upright and moving; do not reward standing, "
         "staying alive or small actions. Capture only the essence of the instruction.",
@@ -116,7 +116,7 @@ def build_messages(embodiment: str, instruction: str, feedback: str | None = Non
         task += ("\n\nFeedback on an earlier reward function for this instruction, to take into account:\n"
                  f"{feedback.strip()}")
     user = "\n".join(_section(part, body) for part, body in zip(
-        PROMPT_PARTS[1:], (goal, environment, bodies, template, principles, task)))
+        PROMPT_PARTS[1:], (goal, environment, bodies, code_template, principles, task)))
     messages = [{"role": "system", "content": system}, {"role": "user", "content": user}]
     if previous_code is not None:
         messages.append({"role": "assistant", "content": _fenced(previous_code)})
