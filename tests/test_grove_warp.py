@@ -179,6 +179,27 @@ def test_set_rows_evaluates_those_rows_and_leaves_the_others_alone():
 
 
 @needs_warp
+def test_captured_graphs_replay_exactly_the_launches_they_recorded():
+    """Steps, resets and state reads replayed from Warp's CPU graphs equal the same launches issued from Python."""
+    body = get_embodiment("cartpole")
+    model = body.build_model()[0]
+    runs = {}
+    for capture in (True, False):
+        w = WarpPhysics(model, 4, body.frame_skip, device="cpu", name="cartpole", capture=capture)
+        rng = np.random.default_rng(2)
+        w.set_rows(np.arange(4), np.zeros((4, 2)), rng.normal(0, 0.1, (4, 2)))
+        trace = []
+        for step in range(6):
+            w.step(rng.uniform(-3, 3, (4, 1)))
+            if step in (2, 4):  # the second reset replays the captured graph
+                w.set_rows(np.array([step % 4]), rng.normal(0, 0.05, (1, 2)), np.zeros((1, 2)))
+            trace.append(np.concatenate([w.physics_state, w.sensordata], axis=1))
+        runs[capture] = np.stack(trace)
+        w.close()
+    np.testing.assert_array_equal(runs[True], runs[False])
+
+
+@needs_warp
 def test_autoresets_follow_the_c_backend_over_episodes():
     """Random cart-pole actions end episodes every few dozen steps; both envs end and restart the same ones."""
     env_c = make_vector_env("cartpole", 8, nthread=0)
