@@ -200,6 +200,27 @@ def test_captured_graphs_replay_exactly_the_launches_they_recorded():
 
 
 @needs_warp
+def test_reset_sensors_evaluated_or_not_the_next_step_is_the_same():
+    """The forward of set_rows rows runs only when sensordata is read; a step without that read ends the same."""
+    body = get_embodiment("cartpole")
+    model = body.build_model()[0]
+    rng = np.random.default_rng(3)
+    start, ctrl = rng.normal(0, 0.05, (4, 2)), rng.uniform(-3, 3, (2, 4, 1))
+    ends = []
+    for read in (True, False):
+        w = WarpPhysics(model, 4, body.frame_skip, device="cpu", name="cartpole")
+        w.set_rows(np.arange(4), start, np.zeros((4, 2)))
+        w.step(ctrl[0])
+        w.set_rows(np.array([1, 3]), start[:2], np.ones((2, 2)))
+        if read:
+            assert np.abs(w.sensordata[1] - w.sensordata[0]).max() > 0  # row 1 evaluated at its new state
+        w.step(ctrl[1])
+        ends.append(np.concatenate([w.physics_state, w.sensordata], axis=1))
+        w.close()
+    np.testing.assert_array_equal(ends[0], ends[1])
+
+
+@needs_warp
 def test_autoresets_follow_the_c_backend_over_episodes():
     """Random cart-pole actions end episodes every few dozen steps; both envs end and restart the same ones."""
     env_c = make_vector_env("cartpole", 8, nthread=0)

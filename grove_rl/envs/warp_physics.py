@@ -23,9 +23,10 @@ With pyramidal friction cones (ant, humanoid15) frictional ground contacts diffe
 builds a contact's tangent frame from its normal alone, C MuJoCo orients it along a capsule's axis,
 and the pyramid's edges follow the tangents (elliptic cones, as ANYmal's, do not depend on them).
 A row whose state becomes non-finite stays so until the env resets it (C MuJoCo resets such a
-row's data itself with a warning). ``set_rows`` forward-evaluates every world (MuJoCo Warp has no
-per-world forward), then puts back the sensors of the rows it did not set: about the cost of one
-physics step whenever some row is reset.
+row's data itself with a warning). The sensors of rows put by ``set_rows`` are evaluated when
+``sensordata`` is next read before a step (the env often does not read them: a step evaluates
+them itself); that forward-evaluates every world (MuJoCo Warp has no per-world forward), then puts
+back the sensors of the other rows: about the cost of one physics step.
 
 Kernels compile on first use of each model (tens of seconds on a CPU) and are cached on disk by
 Warp (``WARP_CACHE_PATH``, default ``~/.cache/warp``); later runs load them in about a second.
@@ -249,13 +250,16 @@ class WarpPhysics:
             self._d = mjw.put_data(m, host, nworld=num_envs, njmax=njmax, nconmax=nconmax)
             self._state = wp.zeros((num_envs, nstate), dtype=float)
             self._saved_sensors = wp.zeros_like(self._d.sensordata)
-            self._marked = wp.zeros(num_envs, dtype=bool)
+            self._marked = wp.zeros(num_envs, dtype=bool)  # the rows of this set_rows call
+            self._pending = wp.zeros(num_envs, dtype=bool)  # the rows set since the last step, not yet evaluated
             self._count = wp.zeros(1, dtype=int)
             self._rows = wp.zeros(num_envs, dtype=int)
             self._new_qpos = wp.zeros((num_envs, m.nq), dtype=float)
             self._new_qvel = wp.zeros((num_envs, m.nv), dtype=float)
         self._step = _Replay(self.device, self._step_launches, capture)
         self._reset = _Replay(self.device, self._reset_launches, capture)
+        self._forward = _Replay(self.device, self._forward_launches, capture)
+        self._pending_rows = np.zeros(num_envs, dtype=bool)
         self._get_state = _Replay(self.device, self._state_launches, capture)
         self._views = {key: _HostView(array) for key, array in (
             ("qpos", self._d.qpos), ("qvel", self._d.qvel), ("sensordata", self._d.sensordata),
@@ -281,7 +285,17 @@ class WarpPhysics:
 
     @property
     def sensordata(self) -> np.ndarray:
-        """Sensor values (N, nsensordata), timed as after ``mj_step`` (see ``grove_rl.envs.physics``)."""
+        """Sensor values (N, nsensordata), timed as after ``mj_step`` (see ``grove_rl.envs.physics``).
+
+        Rows put by :meth:`set_rows` since the last :meth:`step` are forward-evaluated here, on the
+        first read (a step would evaluate them itself, so resets that nobody reads cost no forward).
+        """
+        if self._pending_rows.any() and not self._closed:
+            with wp.ScopedDevice(self.device):
+                self._pending.assign(self._pending_rows)
+                self._forward()
+            self._pending_rows[:] = False
+            self._views["sensordata"].invalidate()
         return self._view("sensordata")
 
     @property
@@ -305,13 +319,16 @@ class WarpPhysics:
             mjw.step(self._m, self._d)
 
     def _reset_launches(self) -> None:
-        m, d = self._m, self._d
-        wp.copy(self._saved_sensors, d.sensordata)
-        mjw.reset_data(m, d, reset=self._marked)
+        d = self._d
+        mjw.reset_data(self._m, d, reset=self._marked)
         for new, current in ((self._new_qpos, d.qpos), (self._new_qvel, d.qvel)):
             wp.launch(_scatter_rows, dim=new.shape, inputs=[self._count, self._rows, new, current])
-        mjw.forward(m, d)
-        wp.launch(_keep_unmarked, dim=d.sensordata.shape, inputs=[self._marked, self._saved_sensors, d.sensordata])
+
+    def _forward_launches(self) -> None:
+        d = self._d
+        wp.copy(self._saved_sensors, d.sensordata)
+        mjw.forward(self._m, d)
+        wp.launch(_keep_unmarked, dim=d.sensordata.shape, inputs=[self._pending, self._saved_sensors, d.sensordata])
 
     def _state_launches(self) -> None:
         mjw.get_state(self._m, self._d, self._state, int(STATE_SPEC))
@@ -327,6 +344,7 @@ class WarpPhysics:
         with wp.ScopedDevice(self.device):
             self._d.ctrl.assign(ctrl.astype(np.float32))
             self._step()
+        self._pending_rows[:] = False  # the step's own forward evaluated them
         self._updated()
         self._check_overflow()
 
@@ -342,7 +360,10 @@ class WarpPhysics:
             )
 
     def set_rows(self, rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        """Put rows ``rows`` (k,) in states ``qpos`` (k, nq), ``qvel`` (k, nv), everything else reset, forward-evaluated."""
+        """Put rows ``rows`` (k,) in states ``qpos`` (k, nq), ``qvel`` (k, nv), everything else reset.
+
+        Their sensors are forward-evaluated on the next read of :attr:`sensordata` (lazily; see there).
+        """
         if self._closed:
             raise RuntimeError("physics used after close()")
         m, k = self.model, len(rows)
@@ -358,12 +379,13 @@ class WarpPhysics:
             self._new_qpos[:k].assign(qpos.astype(np.float32))
             self._new_qvel[:k].assign(qvel.astype(np.float32))
             self._reset()
+        self._pending_rows |= marked
         self._updated()
 
     def close(self) -> None:
         """Release the device arrays and the captured graphs; later use raises."""
         if not self._closed:
             self._closed = True
-            self._step = self._reset = self._get_state = None
+            self._step = self._reset = self._forward = self._get_state = None
             self._views = {}
             self._m = self._d = None
