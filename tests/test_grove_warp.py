@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -52,7 +53,7 @@ def _reset_states(body, model, num_envs: int, rng: np.random.Generator) -> tuple
     """States from the embodiment's reset distribution (joint noise; a free root keeps its pose)."""
     hinge_or_slide = np.zeros(model.nq, dtype=bool)
     for j in range(model.njnt):
-        if model.jnt_type[j] in (2, 3):
+        if model.jnt_type[j] in (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE):
             hinge_or_slide[model.jnt_qposadr[j]] = True
     init = model.qpos0 if body.init_qpos is None else np.asarray(body.init_qpos)
     noise = rng.uniform(-body.reset_qpos_noise, body.reset_qpos_noise, (num_envs, model.nq)) * hinge_or_slide
@@ -122,9 +123,9 @@ def test_ant_parts_only_through_the_friction_cone_frame():
     num_envs, rng = 16, np.random.default_rng(1)
     body = get_embodiment("ant")
     errors = {}
-    for cone in (0, 1):  # mjCONE_PYRAMIDAL, mjCONE_ELLIPTIC
+    for cone in (mujoco.mjtCone.mjCONE_PYRAMIDAL, mujoco.mjtCone.mjCONE_ELLIPTIC):
         model, address = body.build_model()
-        model.opt.cone = cone
+        model.opt.cone = int(cone)
         c = MujocoPhysics(model, num_envs, body.frame_skip, nthread=0)
         qpos, qvel = _reset_states(body, model, num_envs, np.random.default_rng(1))
         c.set_rows(np.arange(num_envs), qpos, qvel)
@@ -140,7 +141,7 @@ def test_ant_parts_only_through_the_friction_cone_frame():
         w.step(ctrl)
         errors[cone] = np.abs(_bodies(c, address, 13).lin_vel - _bodies(w, address, 13).lin_vel).max()
         w.close()
-    assert errors[0] > 0.05 and errors[1] < 1e-3, errors
+    assert errors[mujoco.mjtCone.mjCONE_PYRAMIDAL] > 0.05 and errors[mujoco.mjtCone.mjCONE_ELLIPTIC] < 1e-3, errors
 
 
 @needs_warp
