@@ -27,6 +27,7 @@ import os
 import tempfile
 import time
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("LP_NUM_THREADS", "1")  # the render cost is one core's: llvmpipe in this process too
@@ -107,8 +108,6 @@ def encode_cost(encoder, images: np.ndarray, repeat: int) -> float:
 def pipeline_rate(store: Path, folder: Path, options, n: int, steady: bool) -> tuple[float, float, dict]:
     """(poses/s, CPU seconds per pose, summary) of ``render_pose_store``: steady, from runs of n and 2n poses
     (``n / (t(2n) - t(n))``), or from one n-pose run."""
-    from dataclasses import replace
-
     from pose2clip.render.pipeline import render_pose_store
 
     wall, cpu, summary = {}, {}, {}
@@ -122,9 +121,12 @@ def pipeline_rate(store: Path, folder: Path, options, n: int, steady: bool) -> t
 
 
 def precision_cosines(model: str, spec, poses: dict, precisions: tuple[str, ...], cores: int) -> dict[str, np.ndarray]:
-    """Cosine of each view's features (and of the five-view means) at each precision to the fp32 ones.
+    """Cosines of each view's features at each precision to the fp32 ones.
 
-    Returns {precision: (per-view cosines (N*5,), per-pose cosines of the view means (N,))}.
+    Returns {precision: {name: cosines}}: ``view`` per view (N*5,), ``mean`` of the five-view means (N,), and
+    ``centred`` per view after subtracting the fp32 features' mean over all renders: renders of one figure
+    share a large common component (the cosine between two *different* poses' fp32 features, ``poses``, is
+    printed to show it), which the plain cosine hides the error behind.
     """
     from concurrent.futures import ThreadPoolExecutor
 
@@ -150,7 +152,11 @@ def precision_cosines(model: str, spec, poses: dict, precisions: tuple[str, ...]
         return (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
 
     ref = features["none"]
-    return {p: (cos(features[p], ref).ravel(), cos(features[p].mean(1), ref.mean(1))) for p in precisions}
+    centre = ref.reshape(-1, ref.shape[-1]).mean(0)
+    out = {p: {"view": cos(features[p], ref).ravel(), "mean": cos(features[p].mean(1), ref.mean(1)),
+               "centred": cos(features[p] - centre, ref - centre).ravel()} for p in precisions}
+    out["none"] = {"poses": cos(ref[:-1], ref[1:]).ravel()}  # consecutive poses, same view
+    return out
 
 
 def bench_naive(spec, poses: dict, n_naive: int) -> tuple[float, float]:
@@ -183,6 +189,7 @@ def main() -> None:
     parser.add_argument("--naive-poses", type=int, default=2)
     parser.add_argument("--cosine-poses", type=int, default=40,
                         help="poses (x5 views) whose bf16/fp16 features are compared with fp32 (0: skip)")
+    parser.add_argument("--gl", default="osmesa", choices=("osmesa", "egl"), help="GL platform of the renderers")
     parser.add_argument("--smoke", action="store_true", help="tiny CLIP and images, few poses, one run per setting")
     args = parser.parse_args()
 
@@ -207,10 +214,10 @@ def main() -> None:
     if args.smoke:
         config = folder / "tiny-bench.json"
         config.write_text(json.dumps(TINY))
-        model, spec = str(config), RenderSpec(image_size=64)
+        model, spec = str(config), RenderSpec(image_size=64, gl_platform=args.gl)
     else:
-        model, spec = "ViT-B-32", RenderSpec(image_size=224)
-    seq = random_poses(max(4, 2 * n), seed=1)
+        model, spec = "ViT-B-32", RenderSpec(image_size=224, gl_platform=args.gl)
+    seq = random_poses(max(4, 2 * n, 4 * machine.cores * 64 if cuda else 0), seed=1)
     store = write_pose_store(folder / "poses.h5", [seq], ["train"])
     sample = {k: getattr(seq, k)[:4] for k in ("root_orient", "body_pose", "hand_pose", "transl", "betas")}
     views = ViewRenderer(spec)
@@ -229,16 +236,21 @@ def main() -> None:
         encoder = shared_encoder(clip)
         slow = not cuda and precision == "bf16" and not machine.native_bf16
         size = min(n, args.emulated_bf16_poses) if slow and not args.smoke else n
-        for workers in (1, 2, "auto"):
+        # CUDA: only the default split, over enough poses to give every worker chunks (1 or 2 workers would take
+        # minutes of GPU-machine time); the smoke run leaves auto to the tests
+        for workers in ("auto",) if cuda else (1, 2) if args.smoke else (1, 2, "auto"):
             t_render = render_cost(spec, sample, render_repeat)
             batch = np.tile(images, (16, 1, 1, 1, 1)) if cuda else images[: (1 if slow else 4)]  # CUDA: a 64-pose chunk
-            t_encode = encode_cost(encoder, batch, 1 if slow or args.smoke else 3)
+            t_encode = encode_cost(encoder, batch, 1 if slow or args.smoke else 10 if cuda else 3)
             if cuda:
                 bound = min(machine.cores / t_render, 1 / t_encode)
             else:
                 bound = machine.cores / (t_render + t_encode)
-            options = resolve_options(RenderOptions(render=spec, clip=clip, workers=workers, shard_size=max(1, size // 2),
-                                                    progress=False), machine, encoder.autocast, encoder.device)
+            options = resolve_options(RenderOptions(render=spec, clip=clip, workers=workers, progress=False),
+                                      machine, encoder.autocast, encoder.device)
+            if cuda:
+                size = max(n, 2 * options.workers * options.chunk_size)
+            options = replace(options, shard_size=max(1, size // 2))
             rate, cpu, summary = pipeline_rate(store, folder, options, size, steady=not args.smoke)
             hours = paper_mix_poses() / 3600
             label = f"{NAMES[encoder.autocast]}, workers {workers}"
@@ -248,20 +260,25 @@ def main() -> None:
                   f"{100 * rate / bound:5.0f}% {1e3 * cpu:7.1f} {100 * useful / cpu:4.0f}% {cpu * rate:5.2f}  "
                   f"{hours / rate:.1f} h / {hours / bound:.1f} h", flush=True)
         measured = choose_layout(machine.cores, t_render, 0.0 if cuda else t_encode, cuda)
+        auto = resolve_options(RenderOptions(render=spec, clip=clip), machine, encoder.autocast, encoder.device)
         print(f"  --workers auto from the costs just measured: {measured.render_workers} render workers + "
-              f"{measured.encoder_threads} encoder threads (reference costs gave {summary['workers']}+"
-              f"{summary['encoder_threads']})")
+              f"{measured.encoder_threads} encoder threads (from the reference costs: {auto.workers}+"
+              f"{1 if cuda else auto.encoder_threads})")
     cosine_poses = 2 if args.smoke else args.cosine_poses
     if cosine_poses:
         pose_set = random_poses(cosine_poses, seed=7)
         pose_set = {k: getattr(pose_set, k) for k in sample}
         found = precision_cosines(model, spec, pose_set, ("bf16", "fp16"), machine.cores)
+        model = Path(model).stem
         where = "on the GPU" if cuda else "on this CPU"
-        for precision, (per_view, per_pose) in found.items():
-            print(f"{NAMES[precision]} vs fp32 features {where}, {model} random weights, {len(per_view)} renders: "
-                  f"cosine per view mean {per_view.mean():.6f}, 1st percentile {np.percentile(per_view, 1):.6f}, "
-                  f"min {per_view.min():.6f}; of the five-view means: mean {per_pose.mean():.6f}, min {per_pose.min():.6f}",
-                  flush=True)
+        poses = found.pop("none")["poses"]
+        print(f"fp32 features of two different poses (same view), {model} random weights: cosine mean "
+              f"{poses.mean():.6f}, min {poses.min():.6f}")
+        for precision, c in found.items():
+            print(f"{NAMES[precision]} vs fp32 features {where}, {model} random weights, {len(c['view'])} renders: "
+                  f"cosine per view mean {c['view'].mean():.6f}, min {c['view'].min():.6f}; five-view means: mean "
+                  f"{c['mean'].mean():.6f}, min {c['mean'].min():.6f}; centred per view: mean {c['centred'].mean():.4f}, "
+                  f"1st percentile {np.percentile(c['centred'], 1):.4f}, min {c['centred'].min():.4f}", flush=True)
     reused, naive = bench_naive(spec, sample, 1 if args.smoke else args.naive_poses)
     print(f"{'pyrender reused / naive, ms per pose':44s} {reused:.1f} / {naive:.1f} ({naive / reused:.1f}x)")
     tmp.cleanup()
