@@ -6,15 +6,16 @@ One run prints:
    ``--num-envs`` environments on ``--threads`` rollout threads (default: one per core), random
    actions and the expert reward:
    - ``bound``: the raw physics, one ``mujoco.rollout`` call per control step with the same
-     model, substeps, threads and actions and nothing else (no reward, observation, sensor
+     model, substeps, thread pool and actions and nothing else (no reward, observation, sensor
      conversion, termination or reset), writing into preallocated arrays;
    - ``env``: ``BatchedMujocoEnv.step`` (reward, body state, observation, flags, autoreset);
-   - ``env / bound``: the env's share of the bound (wall clock), and the same from CPU time,
-     which a busy machine disturbs less.
+   - ``env/bound``: the bound's median step time over the env's; ``(mean)`` the same from total
+     times, ``(CPU time)`` from total process CPU time (all threads).
    The two alternate step by step on the same states: before each timed bound call the bound's
    state rows are set to the env's current ones (untimed), so both do the same physics (the
-   same contacts, the same fresh rows after a reset) and see the same machine load. Each of
-   ``--blocks`` blocks of ``--steps`` steps gives a ratio; the median is printed.
+   same contacts, the same fresh rows after a reset) and see the same machine load. The
+   median step time is the figure to read on a shared machine: a step another process
+   preempted moves the mean, not the median.
 2. The batched layer against gymnasium's ``SyncVectorEnv`` over single environments of the same
    model and rules (``SingleMujocoEnv``, the naive way) and, for ant, cartpole and humanoid_v5,
    gymnasium's own ``Ant-v5`` / ``InvertedPendulum-v5`` / ``Humanoid-v5`` (the same MJCF files).
@@ -64,12 +65,12 @@ def machine() -> str:
 
 
 class PhysicsBound:
-    """One bare ``mujoco.rollout`` call per control step for ``env``'s model, substeps and threads."""
+    """One bare ``mujoco.rollout`` call per control step for ``env``'s model and substeps, on ``env``'s own threads."""
 
     def __init__(self, env: BatchedMujocoEnv) -> None:
         m, n, k = env.model, env.num_envs, env.embodiment.frame_skip
         self.env = env
-        self.rollout = mujoco.rollout.Rollout(nthread=env.nthread)
+        self.rollout = env.physics.pool  # the same thread pool: no second set of threads competing for the cores
         self.models = [m] * n
         self.datas = [mujoco.MjData(m) for _ in range(max(1, env.nthread))]
         self.offset, self.scale = env.embodiment.control_map(m)
@@ -93,39 +94,34 @@ class PhysicsBound:
         )
         self.state[:] = self.traj_state[:, -1]
 
-    def close(self) -> None:
-        """Stop the rollout thread pool."""
-        self.rollout.close()
-
 
 def bench_bound(name: str, num_envs: int, threads: int, steps: int, blocks: int) -> dict[str, float]:
-    """Env-steps/s of the bound and of the env, alternating step by step; medians over ``blocks``."""
+    """Env-steps/s of the bound and of the env, alternating step by step.
+
+    Rates from the median step time of each (a step that another process preempted does not
+    drag the median); the CPU-time share from the sums over all steps. Block 0 warms up.
+    """
     env = make_vector_env(name, num_envs, nthread=threads)
     bound = PhysicsBound(env)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
-    rows: list[tuple[float, float, float, float]] = []
+    walls, cpus = np.zeros((blocks * steps, 2)), np.zeros((blocks * steps, 2))
     resets = 0
-    for block in range(blocks + 1):  # block 0 warms up
-        walls, cpus = [0.0, 0.0], [0.0, 0.0]
-        for actions in rng.uniform(-1, 1, (steps, num_envs, env.model.nu)).astype(np.float32):
-            bound.load()
-            wall0, cpu0 = time.perf_counter(), time.process_time()
-            bound.step(actions)
-            wall1, cpu1 = time.perf_counter(), time.process_time()
-            _, _, terminated, truncated, _ = env.step(actions)
-            wall2, cpu2 = time.perf_counter(), time.process_time()
-            walls[0] += wall1 - wall0
-            walls[1] += wall2 - wall1
-            cpus[0] += cpu1 - cpu0
-            cpus[1] += cpu2 - cpu1
-            resets += int((terminated | truncated).sum()) if block else 0
-        if block:
-            rows.append((steps * num_envs / walls[0], steps * num_envs / walls[1], walls[0] / walls[1], cpus[0] / cpus[1]))
-    bound.close()
+    for i, actions in enumerate(rng.uniform(-1, 1, ((blocks + 1) * steps, num_envs, env.model.nu)).astype(np.float32)):
+        bound.load()
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        bound.step(actions)
+        wall1, cpu1 = time.perf_counter(), time.process_time()
+        _, _, terminated, truncated, _ = env.step(actions)
+        wall2, cpu2 = time.perf_counter(), time.process_time()
+        if i >= steps:
+            walls[i - steps] = wall1 - wall0, wall2 - wall1
+            cpus[i - steps] = cpu1 - cpu0, cpu2 - cpu1
+            resets += int((terminated | truncated).sum())
     env.close()
-    bound_rate, env_rate, wall_share, cpu_share = np.median(np.array(rows), axis=0)
-    return {"bound": bound_rate, "env": env_rate, "share": wall_share, "cpu_share": cpu_share,
+    bound_time, env_time = np.median(walls, axis=0)
+    return {"bound": num_envs / bound_time, "env": num_envs / env_time, "share": bound_time / env_time,
+            "mean_share": walls[:, 0].sum() / walls[:, 1].sum(), "cpu_share": cpus[:, 0].sum() / cpus[:, 1].sum(),
             "resets": resets / (steps * blocks)}
 
 
@@ -171,11 +167,14 @@ def bench_ppo(total_steps: int) -> tuple[float, float]:
 def bound_table(names: list[str], num_envs: int, threads: int, steps: int, blocks: int) -> None:
     """Print part 1: the env layer against the raw physics bound, per embodiment."""
     print(f"\n1. env layer vs raw physics bound: {num_envs} envs, {threads} rollout threads, random actions, "
-          f"expert reward; median of {blocks} blocks of {steps} steps, bound and env alternating on the same states")
-    print(f"{'embodiment':<16} {'bound steps/s':>14} {'env steps/s':>12} {'env/bound':>10} {'(CPU time)':>11} {'resets/step':>12}")
+          f"expert reward; {blocks * steps} steps, bound and env alternating on the same states and threads; "
+          f"env/bound from median step times (mean: from total times; CPU time: from total process CPU time)")
+    print(f"{'embodiment':<16} {'bound steps/s':>14} {'env steps/s':>12} {'env/bound':>10} {'(mean)':>8} {'(CPU time)':>11} "
+          f"{'resets/step':>12}")
     for name in names:
         r = bench_bound(name, num_envs, threads, steps, blocks)
-        print(f"{name:<16} {r['bound']:>14.0f} {r['env']:>12.0f} {r['share']:>9.0%} {r['cpu_share']:>11.0%} {r['resets']:>12.2f}")
+        print(f"{name:<16} {r['bound']:>14.0f} {r['env']:>12.0f} {r['share']:>9.0%} {r['mean_share']:>8.0%} "
+              f"{r['cpu_share']:>11.0%} {r['resets']:>12.2f}")
 
 
 def naive_table(num_envs: int, steps: int) -> None:
@@ -195,7 +194,7 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=64)
     parser.add_argument("--threads", type=int, default=None, help="rollout threads (default: one per core)")
     parser.add_argument("--steps", type=int, default=50, help="vector steps per block of the bound comparison")
-    parser.add_argument("--blocks", type=int, default=7, help="blocks of the bound comparison (median)")
+    parser.add_argument("--blocks", type=int, default=7, help="timed blocks of the bound comparison (after one warm-up block)")
     parser.add_argument("--naive-steps", type=int, default=100, help="vector steps per naive-way measurement")
     parser.add_argument("--ppo-steps", type=int, default=100_000)
     parser.add_argument("--embodiments", default=",".join(BOUND_EMBODIMENTS), help="embodiments of part 1 (comma-separated)")

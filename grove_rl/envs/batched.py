@@ -203,7 +203,7 @@ class BatchedMujocoEnv(VectorEnv):
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != (self.num_envs, self.model.nu):
             raise ValueError(f"actions must have shape {(self.num_envs, self.model.nu)}, got {actions.shape}")
-        actions = np.clip(actions, -1.0, 1.0)
+        actions = np.minimum(np.maximum(actions, -1.0), 1.0)  # np.clip's Python wrapper costs more than the work
         self.physics.step(self._ctrl_offset + self._ctrl_scale * actions)
         self._steps += 1
 
@@ -228,7 +228,9 @@ class BatchedMujocoEnv(VectorEnv):
             shape = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
             name = getattr(reward_fn, "__name__", repr(reward_fn))
             raise ValueError(f"reward function {name} must return a tensor of shape ({self.num_envs},), got {shape}")
-        return value.detach().cpu().numpy().astype(np.float64)
+        if value.requires_grad or value.device.type != "cpu":
+            value = value.detach().cpu()
+        return value.numpy().astype(np.float64)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Gymnasium vector step with same-step autoreset (see the module docstring)."""

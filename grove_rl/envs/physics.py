@@ -114,6 +114,13 @@ class MujocoPhysics:
         mujoco.mj_resetData(m, d)
 
     @property
+    def pool(self) -> mujoco.rollout.Rollout:
+        """The rollout thread pool, for a caller's own rollouts on the same threads (benchmarks)."""
+        if self._rollout is None:
+            raise RuntimeError("physics used after close()")
+        return self._rollout
+
+    @property
     def qpos(self) -> np.ndarray:
         """Generalised positions (N, nq) of the current states."""
         return self._state[:, self._qpos_slice]
