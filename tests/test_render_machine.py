@@ -60,11 +60,13 @@ def test_explicit_autocast_is_kept():
 
 
 @pytest.mark.parametrize(("cores", "render_s", "encode_s", "cuda", "expected"), [
-    (2, 0.045, 5 / 16, False, Layout(1, 2)),      # the 2-core CI machine, fp32: 1.25*2*0.126 = 0.31 -> 1
-    (2, 0.045, 5 / 52, False, Layout(1, 2)),      # native bf16: 1.25*2*0.319 = 0.80 -> 1
-    (16, 0.045, 5 / 16, False, Layout(3, 16)),    # 1.25*16*0.126 = 2.52 -> 3
-    (16, 0.045, 5 / 52, False, Layout(7, 16)),    # 1.25*16*0.319 = 6.38 -> 7
+    (2, 0.045, 5 / 16, False, Layout(1, 2)),      # the 2-core CI machine, fp32: r = 0.126, 1.25*2*r/(1-r) = 0.36 -> 1
+    (2, 0.045, 5 / 52, False, Layout(2, 2)),      # native bf16: r = 0.319, 1.17 -> 2
+    (2, 0.045, 5 / 0.4, False, Layout(1, 2)),     # bf16 without native support: r = 0.004 -> 1
+    (16, 0.045, 5 / 16, False, Layout(3, 16)),    # 2.88 -> 3
+    (16, 0.045, 5 / 52, False, Layout(10, 16)),   # 9.36 -> 10
     (2, 1.0, 0.01, False, Layout(2, 2)),          # render-bound: at most one worker per core
+    (4, 0.045, 0.0, False, Layout(4, 4)),         # nothing to encode: every core renders
     (1, 0.045, 5 / 16, False, Layout(1, 1)),
     (16, 0.045, 0.0, True, Layout(15, 1)),        # CUDA: every core but one renders, one thread feeds the GPU
     (1, 0.045, 0.0, True, Layout(1, 1)),
@@ -98,7 +100,7 @@ def test_resolve_options_fills_only_auto():
     assert (gpu.workers, gpu.encoder_threads, gpu.chunk_size) == (15, 1, 64)
     cpu16 = resolve_options(RenderOptions(), h100, "bf16", "cpu")
     expected = choose_layout(16, REFERENCE_RENDER_S, REFERENCE_ENCODE_S["bf16-native"], False)
-    assert (cpu16.workers, cpu16.encoder_threads) == (expected.render_workers, expected.encoder_threads) == (7, 16)
+    assert (cpu16.workers, cpu16.encoder_threads) == (expected.render_workers, expected.encoder_threads) == (10, 16)
     assert resolve_options(RenderOptions(backend="ray"), h100, "bf16", "cpu").workers == 16
 
 

@@ -20,7 +20,7 @@ BF16_FLAGS = frozenset({"avx512_bf16", "amx_bf16", "bf16"})
 REFERENCE_RENDER_S = 0.045
 REFERENCE_ENCODE_S = {"none": 5 / 16, "bf16-native": 5 / 52, "emulated": 5 / 0.4}
 
-#: Render workers above the render stage's share of the cores (``choose_layout``).
+#: Render workers above what the render stage's share of the cores needs (``choose_layout``).
 RENDER_MARGIN = 1.25
 
 
@@ -93,17 +93,20 @@ def choose_layout(cores: int, render_s: float, encode_s: float, cuda: bool) -> L
 
     CUDA: every core but one renders (the GPU encodes; the remaining core stages batches for
     it and writes shards); one thread feeds the GPU. CPU: as many encoder threads as cores (so
-    the encoders alone can fill the machine while the renderers wait for room) and
-    ``ceil(RENDER_MARGIN * cores * render_s / (render_s + encode_s))`` render workers, between
-    1 and ``cores``: the render stage's share of the work with a margin, so the encoders are
-    never starved of images (render workers that are ahead block, costing nothing).
+    the encoders alone can fill the machine while the renderers wait for room) and enough
+    render workers ``k`` that, with all ``k + cores`` threads runnable and the cores shared
+    evenly among them, the workers still get the render stage's share ``r = render_s /
+    (render_s + encode_s)`` of the machine, with a margin: ``k = ceil(RENDER_MARGIN * cores * r /
+    (1 - r))``, between 1 and ``cores``. Render workers that are ahead block, costing nothing.
     """
     if cores < 1 or render_s <= 0 or encode_s < 0:
         raise ValueError(f"need cores >= 1 and positive stage costs, got {cores}, {render_s}, {encode_s}")
     if cuda:
         return Layout(max(1, cores - 1), 1)
-    share = RENDER_MARGIN * cores * render_s / (render_s + encode_s)
-    return Layout(min(cores, max(1, math.ceil(share))), cores)
+    if encode_s == 0:
+        return Layout(cores, cores)
+    r = render_s / (render_s + encode_s)
+    return Layout(min(cores, max(1, math.ceil(RENDER_MARGIN * cores * r / (1 - r)))), cores)
 
 
 def this_machine() -> Machine:
