@@ -28,8 +28,9 @@ from pathlib import Path
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
-from pose2clip.render.machine import this_machine  # noqa: E402
 from smoke_clip import tiny_clip_config  # noqa: E402  (benchmarks/: the --smoke run's CLIP)
+
+from pose2clip.render.machine import this_machine  # noqa: E402
 
 
 RENDER_METHODS = ("sim_render", "image_prompt", "text_prompt", "vlm_rm", "hq_render")

@@ -37,9 +37,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
+from smoke_clip import tiny_clip_config  # benchmarks/: the --smoke run's CLIP
 
 from pose2clip.model.clustering import MINIBATCH_ABOVE
-from smoke_clip import tiny_clip_config  # benchmarks/: the --smoke run's CLIP
 
 
 @dataclass(frozen=True)
@@ -274,8 +274,9 @@ def main() -> None:
     parser.add_argument("--smoke", action="store_true",
                         help="every part at tiny sizes (seconds): checks that the benchmark runs, figures meaningless")
     args = parser.parse_args()
-    given = {name: getattr(args, name) for name in ("kmeans_points", "kmeans_subset", "train_sequences", "train_frames")}
-    sizes = replace(SMOKE if args.smoke else Sizes(), **{k: v for k, v in given.items() if v is not None})
+    given = {name: getattr(args, name) for name in ("kmeans_points", "kmeans_subset", "train_sequences", "train_frames")
+             if getattr(args, name) is not None}
+    sizes = replace(SMOKE if args.smoke else Sizes(), **given)
     torch.set_num_threads(args.threads)
     os.environ["OMP_NUM_THREADS"] = str(args.threads)  # the k-means child processes
     print(f"machine: {machine()}", flush=True)
