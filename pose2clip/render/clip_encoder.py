@@ -100,6 +100,9 @@ class ClipImageEncoder:
             ) from exc
         self.model, self.preprocess = net.eval(), preprocess
         self._tensor_preprocess = _tensor_preprocess_params(preprocess)
+        if self._tensor_preprocess is not None:  # on the device once: a tensor made per batch would sync the GPU
+            _, mean, std = self._tensor_preprocess
+            self._mean_std = tuple(torch.tensor(v, device=self.device)[:, None, None] for v in (mean, std))
         self._copy_stream = torch.cuda.Stream(self.device) if self.cuda else None
         self.pretrained = "random" if source is None else (f"file:{Path(source).name}" if weights else pretrained)
         self.weights_sha256 = _sha256(weights) if weights else None
@@ -200,10 +203,8 @@ class ClipImageEncoder:
         torch = self._torch
         if batch.dtype != torch.uint8:
             return batch
-        _, mean, std = self._tensor_preprocess
-        x = batch.permute(0, 3, 1, 2).contiguous().to(torch.float32).div(255)
-        return x.sub_(torch.as_tensor(mean, device=x.device)[:, None, None]).div_(
-            torch.as_tensor(std, device=x.device)[:, None, None])
+        mean, std = self._mean_std
+        return batch.permute(0, 3, 1, 2).contiguous().to(torch.float32).div(255).sub_(mean).div_(std)
 
     def _forward(self, staged) -> np.ndarray:
         """Features (N, D) float32 of a staged batch."""
