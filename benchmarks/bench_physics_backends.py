@@ -68,7 +68,8 @@ def physics_rate(name: str, num_envs: int, steps: int, physics: str, device: str
     offset, scale = body.control_map(model)
     ctrls = offset + scale * np.random.default_rng(0).uniform(-1, 1, (steps + 2, num_envs, model.nu))
     start = time.perf_counter()
-    backend.set_rows(np.arange(num_envs), np.tile(model.qpos0, (num_envs, 1)), np.zeros((num_envs, model.nv)))
+    start_qpos = model.qpos0 if body.init_qpos is None else np.asarray(body.init_qpos)  # the env's reset pose
+    backend.set_rows(np.arange(num_envs), np.tile(start_qpos, (num_envs, 1)), np.zeros((num_envs, model.nv)))
     for ctrl in ctrls[:2]:
         backend.step(ctrl)
         _ = backend.qpos, backend.sensordata  # what the env reads every step (Warp: the host copies)
