@@ -62,7 +62,7 @@ def test_explicit_autocast_is_kept():
 @pytest.mark.parametrize(("cores", "render_s", "encode_s", "cuda", "expected"), [
     (2, 0.045, 5 / 16, False, Layout(1, 2)),      # the 2-core CI machine, fp32: r = 0.126, 1.25*2*r/(1-r) = 0.36 -> 1
     (2, 0.045, 5 / 52, False, Layout(2, 2)),      # native bf16: r = 0.319, 1.17 -> 2
-    (2, 0.045, 5 / 0.4, False, Layout(1, 2)),     # bf16 without native support: r = 0.004 -> 1
+    (2, 0.045, 5 / 0.8, False, Layout(1, 2)),     # bf16 without native support: r = 0.007 -> 1
     (16, 0.045, 5 / 16, False, Layout(3, 16)),    # 2.88 -> 3
     (16, 0.045, 5 / 52, False, Layout(10, 16)),   # 9.36 -> 10
     (2, 1.0, 0.01, False, Layout(2, 2)),          # render-bound: at most one worker per core

@@ -18,7 +18,7 @@ BF16_FLAGS = frozenset({"avx512_bf16", "amx_bf16", "bf16"})
 #: Reference per-pose core-times (one core, one thread; five 224 px views, ViT-B-32), measured on
 #: the 2-core CI kind of machine (issue 12): the stage costs that ``--workers auto`` uses.
 REFERENCE_RENDER_S = 0.045
-REFERENCE_ENCODE_S = {"none": 5 / 16, "bf16-native": 5 / 52, "emulated": 5 / 0.4}
+REFERENCE_ENCODE_S = {"none": 5 / 16, "bf16-native": 5 / 52, "emulated": 5 / 0.8}
 
 #: Render workers above what the render stage's share of the cores needs (``choose_layout``).
 RENDER_MARGIN = 1.25
