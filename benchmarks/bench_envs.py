@@ -13,9 +13,9 @@ One run prints:
      times, ``(CPU time)`` from total process CPU time (all threads).
    The two alternate step by step on the same states: before each timed bound call the bound's
    state rows are set to the env's current ones (untimed), so both do the same physics (the
-   same contacts, the same fresh rows after a reset) and see the same machine load. The
-   median step time is the figure to read on a shared machine: a step another process
-   preempted moves the mean, not the median.
+   same contacts, the same fresh rows after a reset; checked bit for bit at the end) and see
+   the same machine load. The median step time is the figure to read on a shared machine: a
+   step another process preempted moves the mean, not the median.
 2. The batched layer against gymnasium's ``SyncVectorEnv`` over single environments of the same
    model and rules (``SingleMujocoEnv``, the naive way) and, for ant, cartpole and humanoid_v5,
    gymnasium's own ``Ant-v5`` / ``InvertedPendulum-v5`` / ``Humanoid-v5`` (the same MJCF files).
@@ -118,6 +118,9 @@ def bench_bound(name: str, num_envs: int, threads: int, steps: int, blocks: int)
             walls[i - steps] = wall1 - wall0, wall2 - wall1
             cpus[i - steps] = cpu1 - cpu0, cpu2 - cpu1
             resets += int((terminated | truncated).sum())
+    kept = ~(terminated | truncated)  # rows the env did not reset after its last step
+    if not np.array_equal(bound.state[kept], env.physics_state[kept]):
+        raise RuntimeError(f"{name}: the bound's physics differs from the env's: the comparison is void")
     env.close()
     bound_time, env_time = np.median(walls, axis=0)
     return {"bound": num_envs / bound_time, "env": num_envs / env_time, "share": bound_time / env_time,
@@ -169,8 +172,8 @@ def bound_table(names: list[str], num_envs: int, threads: int, steps: int, block
     print(f"\n1. env layer vs raw physics bound: {num_envs} envs, {threads} rollout threads, random actions, "
           f"expert reward; {blocks * steps} steps, bound and env alternating on the same states and threads; "
           f"env/bound from median step times (mean: from total times; CPU time: from total process CPU time)")
-    print(f"{'embodiment':<16} {'bound steps/s':>14} {'env steps/s':>12} {'env/bound':>10} {'(mean)':>8} {'(CPU time)':>11} "
-          f"{'resets/step':>12}")
+    print(f"{'embodiment':<16} {'bound steps/s':>14} {'env steps/s':>12} {'env/bound':>10} {'(mean)':>8} "
+          f"{'(CPU time)':>11} {'resets/step':>12}")
     for name in names:
         r = bench_bound(name, num_envs, threads, steps, blocks)
         print(f"{name:<16} {r['bound']:>14.0f} {r['env']:>12.0f} {r['share']:>9.0%} {r['mean_share']:>8.0%} "
@@ -194,11 +197,14 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=64)
     parser.add_argument("--threads", type=int, default=None, help="rollout threads (default: one per core)")
     parser.add_argument("--steps", type=int, default=50, help="vector steps per block of the bound comparison")
-    parser.add_argument("--blocks", type=int, default=7, help="timed blocks of the bound comparison (after one warm-up block)")
+    parser.add_argument("--blocks", type=int, default=7,
+                        help="timed blocks of the bound comparison (after one warm-up block)")
     parser.add_argument("--naive-steps", type=int, default=100, help="vector steps per naive-way measurement")
     parser.add_argument("--ppo-steps", type=int, default=100_000)
-    parser.add_argument("--embodiments", default=",".join(BOUND_EMBODIMENTS), help="embodiments of part 1 (comma-separated)")
-    parser.add_argument("--parts", default="bound,naive,ppo", help="which of bound, naive, ppo to run (comma-separated)")
+    parser.add_argument("--embodiments", default=",".join(BOUND_EMBODIMENTS),
+                        help="embodiments of part 1 (comma-separated)")
+    parser.add_argument("--parts", default="bound,naive,ppo",
+                        help="which of bound, naive, ppo to run (comma-separated)")
     parser.add_argument("--smoke", action="store_true", help="tiny sizes (seconds), the same measurements")
     args = parser.parse_args()
     if args.smoke:

@@ -165,7 +165,8 @@ class Embodiment:
         try:
             return int(model.sensor(name).adr[0])
         except KeyError:
-            raise ValueError(f"{self.name}: the model has no body sensor {name!r}; build it with build_model()") from None
+            raise ValueError(f"{self.name}: the model has no body sensor {name!r}; "
+                             "build it with build_model()") from None
 
     def control_map(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
         """Offset and scale (each (nu,)) mapping actions in [-1, 1] to actuator controls."""
