@@ -10,7 +10,8 @@ passed to ``BatchedMujocoEnv(..., physics=...)``:
 - ``step(ctrl)``: ``ctrl`` (N, nu) float64 actuator controls, held for ``frame_skip`` physics steps;
 - ``set_rows(rows, qpos, qvel)``: put rows ``rows`` (k,) in states ``qpos`` (k, nq), ``qvel``
   (k, nv) float64, every other state component reset to the model's defaults, quaternions in
-  ``qpos`` normalised, forward-evaluated (sensors describe the new state exactly);
+  ``qpos`` normalised, forward-evaluated (their ``sensordata`` describes the new state exactly;
+  a backend may compute it when ``sensordata`` is next read, as ``MujocoPhysics`` does);
 - ``qpos`` (N, nq), ``qvel`` (N, nv), ``sensordata`` (N, nsensordata), ``physics_state``
   (N, nstate ``mjSTATE_FULLPHYSICS``): float64 arrays of the current state;
 - ``close()``: release threads or devices.
