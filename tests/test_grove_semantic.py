@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from grove_rl.body_map import body_state_to_poses, canonical_to_qpos, encode_body_state, hinges
+from grove_rl.envs.embodiments import HUMANOID15_BODIES
 from grove_rl.factory import make_vector_env
 from grove_rl.rewards.semantic import Pose2ClipReward, RenderClipReward, load_goal_pose
 from pose2clip.eval.key_poses import key_pose
@@ -66,11 +67,13 @@ def test_rv_from_the_body_map_equals_rv_of_the_canonical_encoding():
         env.set_state(row, fitted.qpos[row])
     state = env.body_state()
     canonical = encode_poses_torch(poses, "amp15_euler").reshape(n, 15, 3)
-    # Euler angles are discontinuous at +-pi (an elbow bent past 90 degrees sits on it: x = z = +-pi)
-    # and at gimbal lock; keep the poses at least 1 degree away, as the body map's test does.
-    margin = np.radians(1.0)
-    away = ((np.pi - canonical.abs()).amin((1, 2)) > margin) & ((np.pi / 2 - canonical[:, :, 1].abs()).amin(1) > margin)
-    assert away.sum() >= 30
+    # An elbow bent past 90 degrees has x = z = +-pi exactly, the sign set by rounding; both sides
+    # write it +pi (encodings.unwrap_near_minus_pi), so those poses count too. Euler's outer
+    # angles trade at gimbal lock; keep the poses 1 degree away from it, as the body map's test does.
+    away = (np.pi / 2 - canonical[:, :, 1].abs()).amin(1) > np.radians(1.0)
+    elbows = [HUMANOID15_BODIES.index(b) for b in ("right_lower_arm", "left_lower_arm")]
+    past_90 = (np.pi - canonical[:, elbows][..., [0, 2]].abs() < 1e-3).flatten(1).any(1)
+    assert away.sum() >= 100 and (away & past_90).sum() >= 50  # measured: 123 and 72
     simulated = encode_body_state(state).reshape(n, 15, 3)
     # the body map's measured agreement is 1.2e-6 rad on random poses; its test holds it to 1e-4 rad
     assert (simulated - canonical)[away].abs().max() < 1e-4
@@ -98,8 +101,10 @@ def test_goal_pose_reward_is_highest_at_the_goal_and_batched():
     env.set_state(2, shown)
     values = reward(env.body_state(), torch.zeros(3, 26))
     assert values[0] == pytest.approx(values[2].item(), abs=1e-6)
-    # the humanoid shows the goal up to its clipped shoulders and straight elbows, so not exactly 1
-    assert values[0] > 0.95 and values[0] > values[1] + 0.05  # row 1: the rest pose
+    # the target is the goal as the humanoid shows it (shoulders clipped from 180 to 160 degrees): R_V is 1 there
+    assert values[0] == pytest.approx(1.0, abs=1e-5) and values[0] > values[1] + 0.05  # row 1: the rest pose
+    canonical_target = model.encode(goal)[0]  # the out-of-reach canonical pose's own feature is another target
+    assert float(reward.target @ canonical_target) < 1 - 1e-3
     assert reward.label == "pose: key/arms_raised"
     env.close()
 

@@ -68,6 +68,18 @@ def load_goal_pose(spec: str) -> PoseSequence:
     return next(s for s in sequences if len(s))
 
 
+def shown_goal_state(pose: PoseSequence) -> BodyState:
+    """The body state (one row) of humanoid15 showing the canonical pose ``pose`` (one frame) as its hinges can."""
+    from grove_rl.factory import make_vector_env
+
+    env = make_vector_env("humanoid15", 1, nthread=0)
+    try:
+        env.set_state(0, canonical_to_qpos(pose).qpos[0])
+        return env.body_state()
+    finally:
+        env.close()
+
+
 def _state_on(state: BodyState, device: torch.device) -> BodyState:
     """The state with its quaternions (all the encoding reads) on ``device``."""
     return state if state.quat.device == device else replace(state, quat=state.quat.to(device))
@@ -115,10 +127,19 @@ class Pose2ClipReward:
     @classmethod
     def from_goal_pose(cls, model: Pose2CLIP, pose: PoseSequence,
                        device: str | torch.device | None = None) -> "Pose2ClipReward":
-        """Target: the Pose2CLIP feature of one canonical goal pose (imitation)."""
+        """Target: the Pose2CLIP feature of one canonical goal pose as humanoid15 shows it (imitation).
+
+        The goal is fitted to the humanoid's hinges (:func:`grove_rl.body_map.canonical_to_qpos`,
+        clipped to their ranges, e.g. ``arms_raised``'s 180-degree shoulders to 160) and its
+        state encoded the way every state is, so R_V is 1 exactly at the goal the humanoid can
+        reach, as :meth:`RenderClipReward.from_goal_pose` renders that goal. (The canonical pose's
+        own feature, out of reach, put R_V's optimum over the reachable poses elsewhere: measured
+        in docs/grove_rl.md, "Learning demo".)
+        """
         if len(pose) != 1:
             raise ValueError(f"goal pose: expected one frame, found {len(pose)}")
-        return cls(model, model.encode(pose)[0], f"pose: {pose.sequence}", device)
+        return cls(model, model.encode(encode_body_state(shown_goal_state(pose), model.config.encoding))[0],
+                   f"pose: {pose.sequence}", device)
 
     @torch.inference_mode()
     def features(self, state: BodyState) -> torch.Tensor:
@@ -242,4 +263,4 @@ def _unit(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
 
-__all__ = ["HUMANOID15_FAMILY", "Pose2ClipReward", "RenderClipReward", "load_goal_pose"]
+__all__ = ["HUMANOID15_FAMILY", "Pose2ClipReward", "RenderClipReward", "load_goal_pose", "shown_goal_state"]
