@@ -364,6 +364,29 @@ def rotations_to_pose(rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return joints[:, 0], joints[:, 1:]
 
 
+def hinge_angles_to_poses(angles: np.ndarray, sequence: str = "humanoid15", fps: float = 30.0) -> PoseSequence:
+    """Canonical SMPL poses of humanoid15 at hinge angles ``angles`` (N, 26; radians, :func:`hinges` order), pelvis upright.
+
+    The poses :func:`body_state_to_poses` gives for those joint positions, without a simulator:
+    each body's hinges composed as in the MJCF, the frames of the module docstring, the feet put
+    on the ground.
+    """
+    angles = np.asarray(angles, np.float64)
+    all_hinges = hinges()
+    if angles.ndim != 2 or angles.shape[1] != len(all_hinges):
+        raise ValueError(f"angles: expected shape (N, {len(all_hinges)}) (one column per hinge), found {angles.shape}")
+    n = len(angles)
+    local = np.tile(np.eye(3), (n, len(HUMANOID15_BODIES), 1, 1))
+    for b in range(1, len(HUMANOID15_BODIES)):
+        columns = [i for i, h in enumerate(all_hinges) if h.body == b]
+        if columns:
+            local[:, b] = _hinge_rotations(angles[:, columns], [all_hinges[i] for i in columns])
+    frames, parent_frames = body_frames()
+    root_orient, body_pose = rotations_to_pose(np.swapaxes(parent_frames, -1, -2) @ local @ frames)
+    return canonicalize(PoseSequence(root_orient, body_pose, np.zeros((n, 3)), source="grove_rl", sequence=sequence,
+                                     fps=fps), up="y")
+
+
 def body_state_to_poses(state: "BodyState", sequence: str = "humanoid15", fps: float = 30.0) -> PoseSequence:
     """Canonical SMPL poses (y-up, heading removed, feet on the ground) of simulated humanoid15 poses."""
     root_orient, body_pose = rotations_to_pose(body_state_rotations(state).cpu().numpy())
@@ -375,5 +398,5 @@ def body_state_to_poses(state: "BodyState", sequence: str = "humanoid15", fps: f
 __all__ = [
     "HUMANOID15_BODIES", "HUMANOID15_PARENTS", "SMPL_TO_MUJOCO", "REST_TURN_DEG", "JOINT_SHARES", "Hinge",
     "HumanoidPose", "body_frames", "body_state_rotations", "body_state_to_poses", "canonical_to_qpos",
-    "encode_body_state", "hinges", "humanoid15_model", "mujoco_local_rotations", "rotations_to_pose",
+    "encode_body_state", "hinge_angles_to_poses", "hinges", "humanoid15_model", "mujoco_local_rotations", "rotations_to_pose",
 ]

@@ -24,6 +24,7 @@ from grove_rl.body_map import (
     body_state_to_poses,
     canonical_to_qpos,
     encode_body_state,
+    hinge_angles_to_poses,
     hinges,
     humanoid15_model,
 )
@@ -289,3 +290,17 @@ def test_encode_body_state_on_cuda(cmu_round_trip):
     got = encode_body_state(on_gpu)
     assert got.device.type == "cuda"
     torch.testing.assert_close(got.cpu(), encode_body_state(state), atol=1e-5, rtol=0)
+
+
+def test_hinge_angles_to_poses_is_body_state_to_poses_without_a_simulator():
+    rng = np.random.default_rng(8)
+    model = humanoid15_model()
+    angles = np.stack([rng.uniform(h.low, h.high, 32) for h in hinges()], 1)
+    qpos = np.tile(model.qpos0, (32, 1))
+    qpos[:, [h.qpos for h in hinges()]] = angles
+    direct, simulated = hinge_angles_to_poses(angles), body_state_to_poses(simulate(qpos))
+    assert direct.sequence == "humanoid15" and len(direct) == 32
+    for name in ("amp15_rot6d", "smpl24_rot6d_height"):  # the rotations and the height above the ground
+        assert np.abs(encode_poses(direct, name) - encode_poses(simulated, name)).max() < 1e-5, name
+    with pytest.raises(ValueError, match=r"angles: expected shape \(N, 26\)"):
+        hinge_angles_to_poses(angles[:, :25])

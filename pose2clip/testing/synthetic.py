@@ -56,18 +56,22 @@ def tumble(seq: PoseSequence, rng: np.random.Generator) -> PoseSequence:
 
 def write_synthetic_shards(directory: str | os.PathLike, sequences: int = 40, frames: int = 50,
                            val_every: int = 5, shard_rows: int = 1000, dim: int = 512, seed: int = 0,
-                           attrs: dict | None = None, tumbling: bool = False) -> Path:
+                           attrs: dict | None = None, tumbling: bool = False,
+                           motions: list[PoseSequence] | None = None) -> Path:
     """Write shards of ``sequences`` smooth random motions (generator.random_motion) of ``frames`` frames.
 
     Every ``val_every``-th sequence is in the 'val' split (so validation is by sequence).
-    ``tumbling`` tips each sequence over (see ``tumble``). ``attrs`` are added to each shard's
-    attributes (default ``clip_model`` "synthetic-smooth", ``clip_pretrained`` "seed-<seed>").
+    ``tumbling`` tips each sequence over (see ``tumble``). ``motions``: canonical sequences
+    to add after the random ones (e.g. the poses a simulated body reaches; same features, same
+    split rule). ``attrs`` are added to each shard's attributes (default ``clip_model``
+    "synthetic-smooth", ``clip_pretrained`` "seed-<seed>").
     """
     directory = Path(directory)
     rng = np.random.default_rng(seed)
     seqs = [random_motion(frames, seed=seed * 100_003 + i, name=f"synthetic-{i:05d}") for i in range(sequences)]
     if tumbling:
         seqs = [tumble(s, rng) for s in seqs]
+    seqs += list(motions or [])
     cols: dict[str, list] = {k: [] for k in ("root_orient", "body_pose", "hand_pose", "transl", "betas", "frame")}
     meta: dict[str, list] = {"sequence_id": [], "sequence": [], "source": [], "split": []}
     for i, seq in enumerate(seqs):
