@@ -52,7 +52,8 @@ class ClipOptions:
     """seed of the random weights of --clip-pretrained random"""
 
     def __post_init__(self) -> None:
-        at_least(self, 1, "batch_size", optional=True)
+        if self.batch_size is not None:
+            at_least(self, 1, "batch_size")
 
     def build(self):
         """The encoder these options describe."""
@@ -69,15 +70,15 @@ class RenderOptions:
     """body, renderer and image size"""
     clip: ClipOptions = field(default_factory=ClipOptions)
     """the CLIP image encoder"""
-    workers: Annotated[int | Literal["auto"], arg(aliases=("-j",))] = "auto"
+    workers: Annotated[int | Literal["auto"], arg(aliases=("-j",), metavar="N|auto")] = "auto"
     """render processes, one thread each (0: render in this process; auto: from the cores and stage costs)"""
-    encoder_threads: int | Literal["auto"] = "auto"
+    encoder_threads: Annotated[int | Literal["auto"], arg(metavar="N|auto")] = "auto"
     """CPU: chunks encoded side by side, one torch thread each (auto: one per core); CUDA: always 1"""
     shard_size: int = 1000
     """poses per shard"""
     limit: int | None = None
     """render only the first LIMIT rows of the store (None: all)"""
-    chunk_size: int | Literal["auto"] = "auto"
+    chunk_size: Annotated[int | Literal["auto"], arg(metavar="N|auto")] = "auto"
     """poses per render task; the encoder batches one chunk's views at a time (auto: 8 on CPU, 64 on CUDA)"""
     backend: Literal[BACKENDS] = "local"
     """local processes, or a Ray cluster"""

@@ -105,11 +105,11 @@ def render_pose_store(poses_path: str | os.PathLike, out_dir: str | os.PathLike,
     options = options or RenderOptions()
     if options.backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {options.backend!r}")
-    encoder = shared_encoder(options.clip)
-    options = resolve_options(options, this_machine(), encoder.autocast, encoder.device)
     out_dir = Path(out_dir)
     started = time.perf_counter()
-    with PoseStore(poses_path) as store:
+    with PoseStore(poses_path) as store:  # a bad store fails before the encoder is built
+        encoder = shared_encoder(options.clip)
+        options = resolve_options(options, this_machine(), encoder.autocast, encoder.device)
         plan = plan_shards(store, options.limit, options.shard_size)
         attrs = _attrs(poses_path, store, options)
         index = _open_index(out_dir, attrs, plan)
