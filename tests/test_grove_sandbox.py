@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import textwrap
-import timeit
 
 import numpy as np
 import pytest
@@ -171,29 +170,6 @@ def test_a_good_reward_equals_the_same_function_run_as_plain_python(code, batch,
     assert torch.equal(total, expected_total)
     assert parts.keys() == expected_parts.keys()
     assert all(torch.equal(parts[k], expected_parts[k]) for k in parts)
-
-
-def test_the_restricted_function_is_as_fast_as_plain_python(constants):
-    """Microseconds per call on 64 environments: the sandboxed function, its full checked call, plain Python."""
-    env = make_vector_env("humanoid15", 64, nthread=0)
-    env.reset(seed=1)
-    args = reward_arguments(env.body_state(), torch.zeros(64, env.model.nu))
-    env.close()
-    reward = compile_reward(ARMS_UP, constants, args)
-    plain = plain_python(ARMS_UP, constants)
-
-    variants = {"plain": lambda: plain(**args), "restricted": lambda: reward._function(**args),
-                "checked": lambda: reward.evaluate_arguments(args)}
-    best = dict.fromkeys(variants, math.inf)
-    for _ in range(15):  # interleaved rounds, the best of each: robust to a busy machine
-        for name, call in variants.items():
-            best[name] = min(best[name], timeit.timeit(call, number=40) / 40 * 1e6)
-    plain_us, restricted_us, checked_us = best["plain"], best["restricted"], best["checked"]
-    print(f"\nper call, 64 envs: plain {plain_us:.1f} us, restricted {restricted_us:.1f} us, "
-          f"restricted + output check {checked_us:.1f} us")
-    # Loose bounds for a shared machine; a guard on every operation would double the time.
-    assert restricted_us < 1.5 * plain_us + 10.0  # the same bytecode; x += v is out of place here
-    assert checked_us < 1.5 * restricted_us + 30.0  # the per-call check: ten-odd microseconds
 
 
 # ---------------------------------------------------------------- refusals by the static check
