@@ -5,7 +5,7 @@ towards the key pose ``arms_raised`` (``grove_rl.goal_pose_demo``), then prints 
 goal of the untrained and the trained policy, the times (wall and CPU) of each stage and the
 machine. The figures recorded in docs/grove_rl.md ("Learning demo") come from this script.
 
-    .venv/bin/python benchmarks/bench_grove_learning.py [-o OUT] [--total-steps 400000] [--encoding amp15_rot6d]
+    .venv/bin/python benchmarks/bench_grove_learning.py [-o OUT] [--total-steps 400000] [--encoding amp15_rot6d] [--smoke]
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -31,10 +32,14 @@ def main() -> None:
     parser.add_argument("--encoding", default=defaults.encoding, choices=("amp15_rot6d", "amp15_euler"))
     parser.add_argument("--action-cost", type=float, default=defaults.action_cost)
     parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--smoke", action="store_true",
+                        help="tiny sizes (40 motions, a 1-epoch fit, 2 PPO updates): the path runs, in seconds")
     args = parser.parse_args()
     print(machine())
     demo = GoalPoseDemo(total_steps=args.total_steps, encoding=args.encoding, action_cost=args.action_cost,
                         seed=args.seed)
+    if args.smoke:
+        demo = replace(demo, sequences=40, humanoid_sequences=10, hidden=[32, 64], fit_epochs=1, total_steps=2 * 64 * 32)
     with tempfile.TemporaryDirectory() as tmp:
         summary = run_goal_pose_demo(args.out or tmp, demo)
     for stage, t in summary["timings"].items():

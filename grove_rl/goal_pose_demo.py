@@ -24,8 +24,10 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
+from grove_rl.body_map import hinge_angles_to_poses, hinges
 from grove_rl.pose_eval import GoalPose, rollout_pose_errors
 from grove_rl.ppo.agent import ActorCritic
 from grove_rl.ppo.config import PPOConfig
@@ -33,6 +35,7 @@ from grove_rl.ppo.train import train
 from grove_rl.reward_options import GroveOptions, RewardArgs
 from grove_rl.reward_setup import build_reward
 from grove_rl.rewards.semantic import load_goal_pose
+from pose2clip.formats.canonical import PoseSequence
 
 
 @dataclass
@@ -43,6 +46,10 @@ class GoalPoseDemo:
     """the key pose to imitate (``pose2clip.eval.key_poses``)"""
     sequences: int = 1000
     """synthetic motions in the shards (50 frames each)"""
+    humanoid_sequences: int = 500
+    """further motions of 50 frames in the shards: humanoid15 moving between random joint angles within its
+    ranges (:func:`humanoid_motions`), the poses PPO visits; the synthetic motions keep human ranges, which
+    leave out e.g. an arm swung back and twisted, where Pose2CLIP then guessed R_V 0.04 above the teacher"""
     feature_dim: int = 64
     """width of the synthetic teacher's features"""
     encoding: str = "amp15_rot6d"
@@ -56,15 +63,32 @@ class GoalPoseDemo:
     num_envs: int = 64
     """parallel environments"""
     action_cost: float = 1.0
-    """weight of the mean squared action in the reward"""
+    """weight of the mean squared action in the reward (at 1 the optimum of R_V - cost over the humanoid's
+    static poses is a forward raise with a lean, not the goal; at 0.2 or less it is the goal, but 800k PPO
+    steps then ended in other forward raises: docs/grove_rl.md, "Learning demo")"""
     init_log_std: float = -0.5
     """initial log standard deviation of the policy (servo targets: std 0.6 of the range)"""
     min_learning_rate: float = 1e-4
     """floor of PPO's adaptive learning rate (the KL rule drives it to 1e-5 on this task otherwise)"""
+    kl_threshold: float = 0.008
+    """target KL of PPO's adaptive learning rate"""
     seed: int = 0
     """seed of the shards' motions, Pose2CLIP's fit and PPO"""
     threads: int = 1
     """torch CPU threads"""
+
+
+def humanoid_motions(sequences: int, frames: int = 50, seed: int = 0) -> list[PoseSequence]:
+    """Canonical motions of humanoid15: each from one random joint configuration to another (uniform within the
+    hinges' ranges, linear in the joint angles), the pelvis upright (:func:`grove_rl.body_map.hinge_angles_to_poses`)."""
+    rng = np.random.default_rng(seed + 7_000_003)
+    low, high = np.array([h.low for h in hinges()]), np.array([h.high for h in hinges()])
+    blend = np.linspace(0.0, 1.0, frames)[:, None]
+    out = []
+    for i in range(sequences):
+        start, end = rng.uniform(low, high, (2, len(low)))
+        out.append(hinge_angles_to_poses(start + blend * (end - start), sequence=f"humanoid15-{i:05d}"))
+    return out
 
 
 def _cpu_seconds() -> float:
@@ -91,12 +115,13 @@ def run_goal_pose_demo(out: str | os.PathLike, demo: GoalPoseDemo | None = None,
         return result
 
     shards = timed("shards", lambda: write_synthetic_shards(
-        out / "shards", sequences=demo.sequences, frames=50, shard_rows=10_000, dim=demo.feature_dim, seed=demo.seed))
+        out / "shards", sequences=demo.sequences, frames=50, shard_rows=10_000, dim=demo.feature_dim, seed=demo.seed,
+        motions=humanoid_motions(demo.humanoid_sequences, 50, demo.seed)))
     fitted = timed("fit", lambda: fit(shards, out / "pose2clip", FitOptions(
         encoding=demo.encoding, hidden=list(demo.hidden), clusters=100, max_epochs=demo.fit_epochs, batch_size=512,
         lr=2e-3, seed=demo.seed, progress_bar=progress, threads=demo.threads, eval_poses=1000, overwrite=True)))
     config = PPOConfig(env="humanoid15_held", reward="semantic", total_steps=demo.total_steps, num_envs=demo.num_envs,
-                       num_steps=32, seed=demo.seed, init_log_std=demo.init_log_std,
+                       num_steps=32, seed=demo.seed, init_log_std=demo.init_log_std, kl_threshold=demo.kl_threshold,
                        min_learning_rate=demo.min_learning_rate, progress_bar=progress)
     args = RewardArgs(goal_pose=demo.goal_pose, pose2clip=str(out / "pose2clip" / "best"),
                       weights=GroveOptions(action_cost=demo.action_cost))
@@ -126,4 +151,4 @@ def run_goal_pose_demo(out: str | os.PathLike, demo: GoalPoseDemo | None = None,
     return summary
 
 
-__all__ = ["GoalPoseDemo", "run_goal_pose_demo"]
+__all__ = ["GoalPoseDemo", "humanoid_motions", "run_goal_pose_demo"]
