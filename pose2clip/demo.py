@@ -44,7 +44,7 @@ class DemoOptions:
     """torch CPU threads of the training"""
     progress: bool = True
     """show progress bars"""
-    clip: ClipOptions = field(default_factory=lambda: ClipOptions(pretrained="random", autocast="bf16"))
+    clip: ClipOptions = field(default_factory=lambda: ClipOptions(pretrained="random", autocast="auto"))
     """the CLIP image encoder (random weights by default: offline smoke run); --seed also seeds the fit"""
 
 

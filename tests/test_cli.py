@@ -28,6 +28,8 @@ REQUIRED = {  # the least each command needs on its command line
     "shards verify": ["s"], "cluster": ["s"], "fit": ["s", "-o", "ck"], "demo": [],
     "train": ["-o", "run"], "play": ["run", "-o", "v.gif"], "envs": [],
 }
+#: Flags that apply only beside another: the companion is given with them.
+COMPANIONS = {"--physics-device": ["--physics", "warp"]}
 
 
 def parse(command: Command, argv: list[str], prog: str = "pose2clip") -> tuple[int, object]:
@@ -107,7 +109,7 @@ def test_defaults_equal_the_dataclass_defaults_and_every_field_reaches_its_flag(
         value, spelled = _other_value(hint, current)
         if hint is bool:
             flag = flag if value else "--no-" + flag[2:]
-        code, parsed = parse(command, [*REQUIRED[name], flag, *spelled])
+        code, parsed = parse(command, [*REQUIRED[name], *COMPANIONS.get(flag, []), flag, *spelled])
         assert code == 0, f"{name}: {flag} {spelled}"
         assert _get(parsed, path) == value, f"{name}: {flag} did not reach {'.'.join(path)}"
 
