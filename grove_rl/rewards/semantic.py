@@ -70,9 +70,11 @@ def load_goal_pose(spec: str) -> PoseSequence:
 
 def shown_goal_state(pose: PoseSequence) -> BodyState:
     """The body state (one row) of humanoid15 showing the canonical pose ``pose`` (one frame) as its hinges can."""
-    from grove_rl.factory import make_vector_env
+    from grove_rl.envs.batched import BatchedMujocoEnv
+    from grove_rl.envs.embodiments import get_embodiment
+    from grove_rl.rewards.expert import arms_raised
 
-    env = make_vector_env("humanoid15", 1, nthread=0)
+    env = BatchedMujocoEnv(get_embodiment("humanoid15"), 1, reward_fn=arms_raised, nthread=0)  # reward unused
     try:
         env.set_state(0, canonical_to_qpos(pose).qpos[0])
         return env.body_state()
