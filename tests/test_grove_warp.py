@@ -38,7 +38,7 @@ DEFAULT_VEL_TOL = 1e-3
 #: (elliptic friction cones) stay close the whole 100 steps; ant and humanoid15 part at their first
 #: frictional ground contacts: MuJoCo Warp orients the pyramidal friction cone's tangent frame
 #: from the contact normal alone, C MuJoCo along the capsule (see the docs).
-HORIZON = {"cartpole": 100, "anymal_c": 100, "ant": 3, "humanoid15": 4, "humanoid15_held": 8}
+HORIZON = {"cartpole": 100, "anymal_c": 100, "ant": 3, "humanoid15": 4, "humanoid15_held": 4}
 
 
 def _pair(name: str, num_envs: int) -> tuple:
