@@ -1,11 +1,11 @@
 """Benchmark: what the sandbox costs per call of an LLM-written reward, against the same code as plain Python.
 
 One run prints the machine and, for ``--num-envs`` states of ``humanoid15`` (64 by default), the
-microseconds per call of a reward written the way the paper's examples are (torch ops on body
-positions, temperature variables, a dict of components), three ways:
+microseconds per call of bench_grove's R_L, a reward written the way the paper's examples are (torch
+ops on body positions, temperature variables, a dict of components), three ways:
 
 - plain: the code ``exec``-ed as ordinary Python with real torch and math (the naive way, no
-  protection; done here only because the code is this script's own);
+  protection; done here only because the code is the benchmarks' own);
 - restricted: the function the sandbox compiled (checked source, restricted namespace);
 - checked: ``SandboxedReward.evaluate_arguments``, the call training makes (the restricted
   function plus the per-call output check: shape, dtype, finite values).
@@ -29,26 +29,11 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_envs import machine  # noqa: E402  (one machine line for every grove benchmark)
+from bench_grove import R_L_CODE  # noqa: E402  (the paper-style R_L that bench_grove times in PPO)
 
 from grove_rl.factory import make_vector_env  # noqa: E402
 from grove_rl.llm.api import constants_for, reward_arguments  # noqa: E402
 from grove_rl.llm.sandbox import compile_reward  # noqa: E402
-
-#: Raise both arms, written as the paper's examples are.
-REWARD_CODE = '''def compute_reward(pos, quat, lin_vel, ang_vel, qpos, qvel, action):
-    """Both wrists above the head, the torso kept upright."""
-    head_height = pos[:, BODY["head"], 2]
-    wrist_height = pos[:, [BODY["left_hand"], BODY["right_hand"]], 2]
-    temperature_lift = 0.1
-    shortfall = torch.clamp(head_height.unsqueeze(-1) + 0.1 - wrist_height, min=0.0)
-    lift = torch.exp(-shortfall / temperature_lift).mean(dim=-1)
-    torso = quat[:, BODY["torso"]]
-    up_z = 1.0 - 2.0 * (torso[:, 1] ** 2 + torso[:, 2] ** 2)
-    temperature_upright = 0.5
-    upright = torch.exp((up_z - 1.0) / temperature_upright)
-    total = lift * upright
-    return total, {"lift": lift, "upright": upright}
-'''
 
 SMOKE = {"num_envs": 8, "rounds": 3, "calls": 10}
 
@@ -80,9 +65,9 @@ def main() -> None:
     arguments = reward_arguments(env.body_state(), torch.zeros(args.num_envs, env.model.nu))
     env.close()
     constants = constants_for("humanoid15")
-    reward = compile_reward(REWARD_CODE, constants, arguments)
+    reward = compile_reward(R_L_CODE, constants, arguments)
     namespace = {"torch": torch, "math": math, **constants.as_names()}
-    exec(REWARD_CODE, namespace)  # the naive way: this script's own code, run unprotected
+    exec(R_L_CODE, namespace)  # the naive way: this script's own code, run unprotected
     plain = namespace["compute_reward"]
     variants = {"plain": lambda: plain(**arguments), "restricted": lambda: reward._function(**arguments),
                 "checked": lambda: reward.evaluate_arguments(arguments)}

@@ -169,7 +169,7 @@ class BatchedMujocoEnv(VectorEnv):
     def set_state(self, row: int, qpos: np.ndarray, qvel: np.ndarray | None = None) -> None:
         """Put environment ``row`` in configuration ``qpos`` (velocities ``qvel``, default zero).
 
-        Its body state is evaluated at once; its episode counters are left alone.
+        Its body state describes the new state when next read; its episode counters are left alone.
         """
         qpos = np.asarray(qpos, dtype=np.float64)
         if qpos.shape != (self.model.nq,):

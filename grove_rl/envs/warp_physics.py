@@ -108,29 +108,6 @@ def put_model(model: mujoco.MjModel, name: str) -> Any:
         ) from error
 
 
-def _quat_slices(model: mujoco.MjModel) -> list[int]:
-    """qpos addresses of the unit quaternions (free joints' orientation, ball joints)."""
-    starts = []
-    for j in range(model.njnt):
-        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-            starts.append(int(model.jnt_qposadr[j]) + 3)
-        elif model.jnt_type[j] == mujoco.mjtJoint.mjJNT_BALL:
-            starts.append(int(model.jnt_qposadr[j]))
-    return starts
-
-
-def normalize_quats(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
-    """Rows of ``qpos`` (k, nq) with every joint quaternion normalised, as ``mj_normalizeQuat`` does."""
-    qpos = np.array(qpos, dtype=np.float64)
-    for start in _quat_slices(model):
-        q = qpos[:, start:start + 4]
-        norm = np.linalg.norm(q, axis=1, keepdims=True)
-        small = norm[:, 0] < mujoco.mjMINVAL
-        q /= np.where(norm < mujoco.mjMINVAL, 1.0, norm)
-        q[small] = (1.0, 0.0, 0.0, 0.0)
-    return qpos
-
-
 if wp is not None:
 
     @wp.kernel
@@ -368,7 +345,9 @@ class WarpPhysics:
             raise RuntimeError("physics used after close()")
         m, k = self.model, len(rows)
         rows = np.asarray(rows, dtype=np.int32)
-        qpos = normalize_quats(m, np.asarray(qpos, dtype=np.float64).reshape(k, m.nq))
+        qpos = np.array(qpos, dtype=np.float64).reshape(k, m.nq)  # a copy: normalised in place below
+        for row in qpos:
+            mujoco.mj_normalizeQuat(m, row)
         qvel = np.asarray(qvel, dtype=np.float64).reshape(k, m.nv)
         marked = np.zeros(self.num_envs, dtype=bool)
         marked[rows] = True
