@@ -1,10 +1,24 @@
 """Synthetic feature shards whose targets are a known smooth function of the pose.
 
-They stand in for rendered shards where a learning check must be fast and its answer known:
-each view's "feature" is a fixed random two-layer network of the body's joint positions seen
-from that view (the body turned about the vertical axis, as the renderer's five views are),
-so the target depends on the pose's geometry, not on how its angles are written, and the
-views differ as real views do. Shards follow pose2clip.formats.shards exactly.
+They stand in for rendered shards where a learning check must be fast and its answer known.
+Each view's "feature" is a fixed random function of the body's geometry seen from that view
+(the body turned about the vertical axis, as the renderer's five views are), so the target
+depends on the pose, not on how its angles are written, and the views differ as real views do.
+Two teachers (:data:`TEACHERS`):
+
+- ``"smooth"``: a random two-layer network of the joint positions and the pelvis height, plus
+  a common offset as real CLIP features share one. Its cosines are all high and nearly flat
+  among similar poses (two arms-up poses, raised forward or sideways: 0.994 and 0.996), and it
+  cannot see a limb's twist about its own bone.
+- ``"kernel"``: random Fourier features (Rahimi and Recht) of body points: the joints and, on
+  each joint's frame, points 10 cm along its x and z axes (a twist moves them, as it turns a
+  rendered body's surface), relative to the pelvis. The cosine of two poses' features is then
+  close to the mean over :data:`KERNEL_SCALES` of ``exp(-d^2 / (2 s^2))``, ``d`` the distance
+  between their point sets: 1 for the same pose, falling with every body point's displacement,
+  at several scales so it slopes from far away and peaks sharply. It is the teacher a pose
+  imitation check needs: the reward's optimum among reachable poses is the goal.
+
+Shards follow pose2clip.formats.shards exactly.
 """
 
 from __future__ import annotations
@@ -23,25 +37,50 @@ from pose2clip.skeleton import forward_kinematics
 from pose2clip.testing.generator import random_motion
 
 
-def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: np.ndarray, dim: int = 512,
-                       seed: int = 0, views: tuple[float, ...] = VIEW_YAWS_DEG) -> np.ndarray:
-    """Features (N, V, dim) float32: ``c + W2 tanh(W1 p_v)`` of the joint positions ``p_v`` per view.
+#: The synthetic teachers (module docstring).
+TEACHERS = ("smooth", "kernel")
+#: Length scales (m) of the kernel teacher's Gaussian kernels, one block of features each.
+KERNEL_SCALES = (0.75, 1.5, 3.0)
+#: Distance (m) of the kernel teacher's axis points from their joint.
+AXIS_POINT_OFFSET = 0.1
 
-    ``p_v`` are the 24 joints relative to the pelvis turned by the view's angle about y,
-    plus the pelvis height; ``c`` is a common offset, as real CLIP features share one.
+
+def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: np.ndarray, dim: int = 512,
+                       seed: int = 0, views: tuple[float, ...] = VIEW_YAWS_DEG, teacher: str = "smooth") -> np.ndarray:
+    """Features (N, V, dim) float32 of each pose seen from each view, by ``teacher``.
+
+    ``"smooth"``: ``c + W2 tanh(W1 p_v)``, ``p_v`` the 24 joints relative to the pelvis turned by
+    the view's angle about y plus the pelvis height, ``c`` a common offset. ``"kernel"``: blocks
+    ``sqrt(2 / D_b) cos(W_b q_v / s_b + b_b)`` of the body points ``q_v`` (joints and axis points,
+    relative to the pelvis, turned by the view), ``W_b`` standard normal, ``b_b`` uniform in
+    [0, 2 pi), one block per scale ``s_b`` of :data:`KERNEL_SCALES` (the pelvis height unused).
     """
+    if teacher not in TEACHERS:
+        raise ValueError(f"teacher: expected one of {TEACHERS}, found {teacher!r}")
     rng = np.random.default_rng(seed)
-    w1 = rng.normal(0, 0.4, (73, 128))
-    w2 = rng.normal(0, 1.0 / np.sqrt(128), (128, dim))
-    common = rng.normal(0, 0.25, dim)
-    pos, _ = forward_kinematics(root_orient, body_pose)
+    pos, rot = forward_kinematics(root_orient, body_pose)
     rel = pos - pos[:, :1]
+    if teacher == "kernel":
+        rel = np.concatenate([rel] + [rel + AXIS_POINT_OFFSET * rot[..., axis] for axis in (0, 2)], axis=1)
+        blocks = np.array_split(np.arange(dim), len(KERNEL_SCALES))
+        weights = np.concatenate([rng.normal(0, 1 / scale, (rel.shape[1] * 3, len(b)))
+                                  for scale, b in zip(KERNEL_SCALES, blocks)], axis=1)
+        phases = rng.uniform(0, 2 * np.pi, dim)
+        amplitude = np.concatenate([np.full(len(b), np.sqrt(2 / len(b))) for b in blocks])
+    else:
+        w1 = rng.normal(0, 0.4, (73, 128))
+        w2 = rng.normal(0, 1.0 / np.sqrt(128), (128, dim))
+        common = rng.normal(0, 0.25, dim)
     out = np.empty((len(pos), len(views), dim), np.float32)
     for v, angle in enumerate(np.radians(views)):
         c, s = np.cos(angle), np.sin(angle)
         turn = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-        p = np.concatenate([(rel @ turn.T).reshape(len(pos), -1), np.asarray(height)[:, None]], axis=1)
-        out[:, v] = common + np.tanh(p @ w1) @ w2
+        points = (rel @ turn.T).reshape(len(pos), -1)
+        if teacher == "kernel":
+            out[:, v] = amplitude * np.cos(points @ weights + phases)
+        else:
+            p = np.concatenate([points, np.asarray(height)[:, None]], axis=1)
+            out[:, v] = common + np.tanh(p @ w1) @ w2
     return out
 
 
@@ -57,14 +96,14 @@ def tumble(seq: PoseSequence, rng: np.random.Generator) -> PoseSequence:
 def write_synthetic_shards(directory: str | os.PathLike, sequences: int = 40, frames: int = 50,
                            val_every: int = 5, shard_rows: int = 1000, dim: int = 512, seed: int = 0,
                            attrs: dict | None = None, tumbling: bool = False,
-                           motions: list[PoseSequence] | None = None) -> Path:
+                           motions: list[PoseSequence] | None = None, teacher: str = "smooth") -> Path:
     """Write shards of ``sequences`` smooth random motions (generator.random_motion) of ``frames`` frames.
 
     Every ``val_every``-th sequence is in the 'val' split (so validation is by sequence).
     ``tumbling`` tips each sequence over (see ``tumble``). ``motions``: canonical sequences
     to add after the random ones (e.g. the poses a simulated body reaches; same features, same
-    split rule). ``attrs`` are added to each shard's attributes (default ``clip_model``
-    "synthetic-smooth", ``clip_pretrained`` "seed-<seed>").
+    split rule). ``teacher``: :data:`TEACHERS`. ``attrs`` are added to each shard's attributes
+    (default ``clip_model`` "synthetic-<teacher>", ``clip_pretrained`` "seed-<seed>").
     """
     directory = Path(directory)
     rng = np.random.default_rng(seed)
@@ -87,8 +126,9 @@ def write_synthetic_shards(directory: str | os.PathLike, sequences: int = 40, fr
     rows |= {k: np.asarray(meta[k]) for k in ("sequence", "source", "split")}
     rows["root_height"] = root_height(rows["transl"])
     rows["pose_row"] = np.arange(len(rows["frame"]), dtype=np.int64)
-    features = synthetic_features(rows["root_orient"], rows["body_pose"], rows["root_height"], dim, seed)
-    shard_attrs = {"clip_model": "synthetic-smooth", "clip_pretrained": f"seed-{seed}"} | (attrs or {})
+    features = synthetic_features(rows["root_orient"], rows["body_pose"], rows["root_height"], dim, seed,
+                                  teacher=teacher)
+    shard_attrs = {"clip_model": f"synthetic-{teacher}", "clip_pretrained": f"seed-{seed}"} | (attrs or {})
     entries = []
     for index, start in enumerate(range(0, len(features), shard_rows)):
         part = slice(start, start + shard_rows)

@@ -1,0 +1,65 @@
+"""The synthetic teachers: the kernel teacher's cosine is the documented kernel of body-point distances."""
+
+import numpy as np
+import pytest
+
+from pose2clip.formats.shard_verify import verify_shards
+from pose2clip.formats.shards import read_index
+from pose2clip.skeleton import SMPL_JOINT_NAMES, forward_kinematics
+from pose2clip.testing.generator import random_motion
+from pose2clip.testing.synthetic import KERNEL_SCALES, synthetic_features, write_synthetic_shards
+
+
+def _unit_cosines(features: np.ndarray) -> np.ndarray:
+    """Cosines (N, N) of the views' mean unit features (N, V, D), as Pose2CLIP's targets pool them."""
+    f = features.astype(np.float64)
+    f /= np.linalg.norm(f, axis=-1, keepdims=True)
+    f = f.mean(axis=1)
+    f /= np.linalg.norm(f, axis=-1, keepdims=True)
+    return f @ f.T
+
+
+def _body_points(root_orient: np.ndarray, body_pose: np.ndarray) -> np.ndarray:
+    """The joints and the points 10 cm along each joint frame's x and z axes, relative to the pelvis (N, 72, 3)."""
+    pos, rot = forward_kinematics(root_orient, body_pose)
+    rel = pos - pos[:, :1]
+    return np.concatenate([rel, rel + 0.1 * rot[..., 0], rel + 0.1 * rot[..., 2]], axis=1)
+
+
+def test_the_kernel_teachers_cosine_is_the_mean_gaussian_kernel_of_body_point_distances():
+    motion = random_motion(60, seed=3)
+    root, body = motion.root_orient[::6], motion.body_pose[::6]  # 10 poses, 0.2 s apart: near and far pairs
+    features = synthetic_features(root, body, np.zeros(len(root)), dim=12_000, views=(0.0,), teacher="kernel")
+    points = _body_points(root, body).reshape(len(root), -1)
+    d2 = ((points[:, None] - points[None]) ** 2).sum(-1)
+    kernel = np.mean([np.exp(-d2 / (2 * s**2)) for s in KERNEL_SCALES], axis=0)
+    cosines = _unit_cosines(features)
+    assert np.abs(cosines - kernel).max() < 0.04  # random Fourier features: error ~ 1/sqrt(4000 per scale)
+    assert kernel.min() < 0.6  # the pairs span the kernel's range, not only its top
+    # different views of one pose are different features (the body turned), its pooled feature one
+    turned = synthetic_features(root[:1], body[:1], np.zeros(1), dim=512, teacher="kernel")
+    assert _unit_cosines(turned.transpose(1, 0, 2))[0, 1:].max() < 0.9
+
+
+def test_the_kernel_teacher_sees_a_limbs_twist_about_its_bone_which_the_smooth_one_barely_does():
+    root, body = np.zeros((2, 3)), np.zeros((2, 21, 3))  # SMPL's T pose, and ...
+    t_pose, _ = forward_kinematics(root[:1], body[:1])
+    shoulder, elbow = SMPL_JOINT_NAMES.index("right_shoulder"), SMPL_JOINT_NAMES.index("right_elbow")
+    bone = t_pose[0, elbow] - t_pose[0, shoulder]
+    body[1, shoulder - 1] = np.pi / 2 * bone / np.linalg.norm(bone)  # ... its right arm turned 90 degrees about its bone
+    pos, _ = forward_kinematics(root, body)
+    assert np.abs(pos[1] - pos[0]).max() < 0.04  # the joints barely move: the hand by 4 cm, the rest not
+    smooth = _unit_cosines(synthetic_features(root, body, np.ones(2), dim=512))[0, 1]
+    kernel = _unit_cosines(synthetic_features(root, body, np.ones(2), dim=512, teacher="kernel"))[0, 1]
+    assert 1 - kernel > 10 * (1 - smooth)
+    assert kernel < 0.99
+
+
+def test_kernel_teacher_shards_verify_and_name_their_teacher(tmp_path):
+    for teacher in ("smooth", "kernel"):
+        shards = write_synthetic_shards(tmp_path / teacher, sequences=3, frames=5, dim=16, teacher=teacher,
+                                        attrs={"views": 5, "feature_dim": 16})
+        assert verify_shards(shards) == []
+        assert read_index(shards)["attrs"]["clip_model"] == f"synthetic-{teacher}"
+    with pytest.raises(ValueError, match="teacher: expected one of \\('smooth', 'kernel'\\), found 'sharp'"):
+        write_synthetic_shards(tmp_path / "bad", sequences=1, frames=2, dim=4, teacher="sharp")
