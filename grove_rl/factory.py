@@ -1,6 +1,9 @@
-"""Building environments by name: ``make_vector_env("ant", num_envs=64)``, on either physics backend."""
+"""Building environments by name: ``make_vector_env("ant", num_envs=64)``, on either physics backend, and
+``make_device_env`` (MuJoCo Warp, every tensor on the device)."""
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 from grove_rl.envs.batched import BatchedMujocoEnv, RewardFn
 from grove_rl.envs.embodiment import Embodiment
@@ -8,6 +11,9 @@ from grove_rl.envs.embodiments import get_embodiment
 from grove_rl.envs.physics import PhysicsBackend
 from grove_rl.envs.single import SingleMujocoEnv
 from grove_rl.rewards.expert import get_task
+
+if TYPE_CHECKING:
+    from grove_rl.envs.device_env import DeviceBatchedEnv
 
 
 def make_vector_env(
@@ -33,6 +39,28 @@ def make_vector_env(
         body, num_envs, reward_fn=reward_fn or expert, expert_fn=expert,
         max_episode_steps=max_episode_steps, nthread=nthread, physics=backend,
     )
+
+
+def make_device_env(
+    embodiment: str,
+    num_envs: int,
+    task: str | None = None,
+    reward_fn: RewardFn | None = None,
+    max_episode_steps: int | None = None,
+    device: str | None = None,
+) -> DeviceBatchedEnv:
+    """A device-resident env of ``embodiment`` on MuJoCo Warp (torch tensors on ``device``; the PPO device loop).
+
+    Arguments as :func:`make_vector_env`; ``device`` is the Warp device ("cpu", "cuda", "cuda:N";
+    ``None``: CUDA when Warp sees one, else its CPU).
+    """
+    from grove_rl.envs.device_env import DeviceBatchedEnv
+
+    body = get_embodiment(embodiment)
+    expert = get_task(task or body.default_task, embodiment).reward
+    physics = make_physics(body, num_envs, "warp", device)
+    return DeviceBatchedEnv(body, num_envs, reward_fn=reward_fn or expert, expert_fn=expert,
+                            max_episode_steps=max_episode_steps, physics=physics)
 
 
 #: The physics backends: C MuJoCo (``mujoco.rollout`` on CPU threads) and MuJoCo Warp.

@@ -281,6 +281,7 @@ def test_backend_choice_errors():
 
 @needs_warp
 def test_grove_train_takes_physics_warp(tmp_path):
+    """``--physics warp`` trains on the device loop (its learning test: tests/test_grove_device_loop.py)."""
     from grove_rl.cli import main
 
     out = tmp_path / "run"
@@ -290,18 +291,3 @@ def test_grove_train_takes_physics_warp(tmp_path):
     config = json.loads((out / "config.json").read_text())
     assert config["physics"] == "warp" and config["physics_device"] == "cpu"
     assert (out / "policy" / "model.safetensors").is_file()
-
-
-@needs_warp
-@pytest.mark.heavy
-def test_ppo_learns_to_keep_the_cartpole_upright_on_warp(tmp_path):
-    """tests/test_grove_ppo.py's cart-pole learning test, on the Warp backend (about 100 s here)."""
-    from grove_rl.ppo import train
-
-    config = PPOConfig(env="cartpole", total_steps=40_960, num_envs=16, num_steps=64, seed=1, progress_bar=False,
-                       physics="warp", physics_device="cpu")
-    result = train(config, tmp_path)
-    returns = [row["episode_expert_return"] for row in result.history if row["episodes"]]
-    assert np.mean(returns[:2]) < 100  # the untrained policy drops the pole quickly
-    assert result.final_expert_return > 250  # out of 300
-    assert result.reward_distance < 0.6

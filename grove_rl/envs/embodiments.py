@@ -31,6 +31,7 @@ from pathlib import Path
 
 import gymnasium
 import numpy as np
+import torch
 
 from grove_rl.envs.embodiment import BodyArrays, Embodiment
 from pose2clip.model.encodings import AMP15_BODY_NAMES
@@ -81,6 +82,21 @@ def _full_state(qpos: np.ndarray, qvel: np.ndarray, bodies: BodyArrays) -> np.nd
     return np.concatenate([qpos, qvel], axis=1)
 
 
+def _joints_and_velocities_torch(qpos: torch.Tensor, qvel: torch.Tensor, bodies: BodyArrays) -> torch.Tensor:
+    """:func:`_joints_and_velocities` on torch tensors (the device env's observation)."""
+    return torch.cat([qpos[:, 2:], qvel.clamp(-20.0, 20.0)], dim=1)
+
+
+def _full_state_torch(qpos: torch.Tensor, qvel: torch.Tensor, bodies: BodyArrays) -> torch.Tensor:
+    """:func:`_full_state` on torch tensors."""
+    return torch.cat([qpos, qvel], dim=1)
+
+
+#: The torch twin of each observation function above, for ``grove_rl.envs.device_env`` (the fall
+#: tests below need none: indexing, comparisons and ``abs`` take numpy arrays and torch tensors alike).
+TORCH_OBSERVERS = {_joints_and_velocities: _joints_and_velocities_torch, _full_state: _full_state_torch}
+
+
 def _humanoid_fallen(qpos: np.ndarray, bodies: BodyArrays) -> np.ndarray:
     return bodies.pos[:, 0, 2] < HUMANOID_FALL_HEIGHT
 
@@ -97,7 +113,7 @@ def _humanoid_v5_fallen(qpos: np.ndarray, bodies: BodyArrays) -> np.ndarray:
 
 
 def _cartpole_fallen(qpos: np.ndarray, bodies: BodyArrays) -> np.ndarray:
-    return np.abs(qpos[:, 1]) > CARTPOLE_MAX_TILT
+    return abs(qpos[:, 1]) > CARTPOLE_MAX_TILT
 
 
 def _anymal_fallen(qpos: np.ndarray, bodies: BodyArrays) -> np.ndarray:

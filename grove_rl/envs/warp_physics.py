@@ -14,7 +14,11 @@ step from Python) and replayed. What crosses to the host per environment step is
 controls in (N x nu float32), and, when the env reads them, qpos, qvel and sensordata out
 (plus the FULLPHYSICS rows and a per-world overflow flag), each copied once per step into
 pinned host buffers. :meth:`WarpPhysics.tensors` hands the same arrays to torch on the device
-without a copy, for a device-resident consumer.
+without a copy, for a device-resident consumer: ``grove_rl.envs.device_env.DeviceBatchedEnv`` writes
+the controls into ``tensors().ctrl`` and calls :meth:`WarpPhysics.step_device`, resets rows with
+:meth:`WarpPhysics.set_rows_masked` (a device mask and device states) and evaluates them with
+:meth:`WarpPhysics.forward_pending`, none of which copies to or waits for the host. On CUDA, Warp's
+stream and torch's current stream are ordered by GPU-side waits around each of these calls.
 
 Differences from the C backend: MuJoCo Warp computes in float32 (the C backend in float64);
 its worlds keep the solver's warm start from one control step to the next (``mujoco.rollout``
@@ -34,11 +38,13 @@ Warp (``WARP_CACHE_PATH``, default ``~/.cache/warp``); later runs load them in a
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import mujoco
 import numpy as np
+import torch
 
 from grove_rl.envs.physics import STATE_SPEC
 
@@ -119,11 +125,29 @@ if wp is not None:
             dst[rows[i], j] = src[i, j]
 
     @wp.kernel
+    def _put_marked(marked: wp.array(dtype=bool), src: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
+        """dst[w, j] = src[w, j] for the worlds w that are marked."""
+        w, j = wp.tid()
+        if marked[w]:
+            dst[w, j] = src[w, j]
+
+    @wp.kernel
     def _keep_unmarked(marked: wp.array(dtype=bool), saved: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
         """dst[w, j] = saved[w, j] for the worlds w that are not marked."""
         w, j = wp.tid()
         if not marked[w]:
             dst[w, j] = saved[w, j]
+
+
+def _quaternion_addresses(model: mujoco.MjModel) -> list[int]:
+    """qpos addresses of the model's quaternions: a free joint's orientation, a ball joint."""
+    adr = []
+    for joint in range(model.njnt):
+        if model.jnt_type[joint] == mujoco.mjtJoint.mjJNT_FREE:
+            adr.append(int(model.jnt_qposadr[joint]) + 3)
+        elif model.jnt_type[joint] == mujoco.mjtJoint.mjJNT_BALL:
+            adr.append(int(model.jnt_qposadr[joint]))
+    return adr
 
 
 @dataclass(frozen=True)
@@ -134,6 +158,8 @@ class WarpTensors:
     qvel: Any
     sensordata: Any
     ctrl: Any
+    #: Per-world int32 overflow bits (``mjw.OverflowType``), kept until the world is reset.
+    overflow: Any
 
 
 class _Replay:
@@ -235,6 +261,15 @@ class WarpPhysics:
             self._new_qvel = wp.zeros((num_envs, m.nv), dtype=float)
         self._step = _Replay(self.device, self._step_launches, capture)
         self._reset = _Replay(self.device, self._reset_launches, capture)
+        self._reset_masked = _Replay(self.device, self._reset_masked_launches, capture)
+        # The device-side path (set_rows_masked, forward_pending, step_device) writes these through torch.
+        self._torch_device = torch.device(wp.device_to_torch(self.device))
+        self._marked_t, self._pending_t = wp.to_torch(self._marked), wp.to_torch(self._pending)
+        self._new_qpos_t, self._new_qvel_t = wp.to_torch(self._new_qpos), wp.to_torch(self._new_qvel)
+        self._masked_pending = False  # set_rows_masked rows flagged in _pending since the last step
+        self._quat_adr = _quaternion_addresses(m)
+        self._unit_quat = torch.tensor([1.0, 0.0, 0.0, 0.0], device=self._torch_device)
+        self._torch_streams: dict[int, Any] = {}
         self._forward = _Replay(self.device, self._forward_launches, capture)
         self._pending_rows = np.zeros(num_envs, dtype=bool)
         self._get_state = _Replay(self.device, self._state_launches, capture)
@@ -267,12 +302,8 @@ class WarpPhysics:
         Rows put by :meth:`set_rows` since the last :meth:`step` are forward-evaluated here, on the
         first read (a step would evaluate them itself, so resets that nobody reads cost no forward).
         """
-        if self._pending_rows.any() and not self._closed:
-            with wp.ScopedDevice(self.device):
-                self._pending.assign(self._pending_rows)
-                self._forward()
-            self._pending_rows[:] = False
-            self._views["sensordata"].invalidate()
+        if not self._closed:
+            self.forward_pending()
         return self._view("sensordata")
 
     @property
@@ -284,7 +315,8 @@ class WarpPhysics:
         """Torch views of qpos, qvel, sensordata and ctrl on the device (no copy; float32)."""
         if self._closed:
             raise RuntimeError("physics read after close()")
-        return WarpTensors(*(wp.to_torch(a) for a in (self._d.qpos, self._d.qvel, self._d.sensordata, self._d.ctrl)))
+        d = self._d
+        return WarpTensors(*(wp.to_torch(a) for a in (d.qpos, d.qvel, d.sensordata, d.ctrl, d.overflow)))
 
     def _updated(self) -> None:
         for view in self._views.values():
@@ -300,6 +332,12 @@ class WarpPhysics:
         mjw.reset_data(self._m, d, reset=self._marked)
         for new, current in ((self._new_qpos, d.qpos), (self._new_qvel, d.qvel)):
             wp.launch(_scatter_rows, dim=new.shape, inputs=[self._count, self._rows, new, current])
+
+    def _reset_masked_launches(self) -> None:
+        d = self._d
+        mjw.reset_data(self._m, d, reset=self._marked)
+        for new, current in ((self._new_qpos, d.qpos), (self._new_qvel, d.qvel)):
+            wp.launch(_put_marked, dim=new.shape, inputs=[self._marked, new, current])
 
     def _forward_launches(self) -> None:
         d = self._d
@@ -320,13 +358,32 @@ class WarpPhysics:
             raise ValueError(f"ctrl must have shape {(self.num_envs, self.model.nu)}, got {ctrl.shape}")
         with wp.ScopedDevice(self.device):
             self._d.ctrl.assign(ctrl.astype(np.float32))
+        self._advance()
+        self.raise_on_overflow(self._view("overflow"))
+
+    def step_device(self) -> None:
+        """Hold the controls in ``tensors().ctrl`` for ``frame_skip`` physics steps: no host copy, no sync.
+
+        For a device-resident loop. Overflow is not checked here: its flags stay in
+        ``tensors().overflow`` until the world is reset (:meth:`raise_on_overflow` reports them).
+        """
+        if self._closed:
+            raise RuntimeError("physics stepped after close()")
+        self._advance()
+
+    def _advance(self) -> None:
+        """The captured step on the controls in the device array; every pending row is evaluated by it."""
+        with wp.ScopedDevice(self.device), self._after_torch():
             self._step()
+        if self._masked_pending:
+            self._pending_t.zero_()
+            self._masked_pending = False
         self._pending_rows[:] = False  # the step's own forward evaluated them
         self._updated()
-        self._check_overflow()
 
-    def _check_overflow(self) -> None:
-        flags = self._view("overflow")
+    def raise_on_overflow(self, flags: np.ndarray) -> None:
+        """Raise an error naming the worlds whose overflow ``flags`` (N,) are set, if any; else nothing."""
+        flags = np.asarray(flags)
         if flags.any():
             worlds = np.flatnonzero(flags)
             kinds = mjw.OverflowType(int(np.bitwise_or.reduce(flags[worlds].astype(np.int64))))
@@ -361,10 +418,80 @@ class WarpPhysics:
         self._pending_rows |= marked
         self._updated()
 
+    def set_rows_masked(self, mask: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
+        """Device-side :meth:`set_rows`: the rows flagged in ``mask`` take states ``qpos``, ``qvel``, all else reset.
+
+        ``mask`` (N,) bool, ``qpos`` (N, nq) and ``qvel`` (N, nv) float32 are torch tensors on the
+        device (the entries of unflagged rows are ignored); quaternions are normalised as
+        ``mj_normalizeQuat`` does. Nothing is copied to or waited for on the host. The rows'
+        sensors are evaluated by :meth:`forward_pending`, a read of :attr:`sensordata` or the next step.
+        """
+        if self._closed:
+            raise RuntimeError("physics used after close()")
+        n, m = self.num_envs, self.model
+        for label, tensor, shape, dtype in (("mask", mask, (n,), torch.bool), ("qpos", qpos, (n, m.nq), torch.float32),
+                                            ("qvel", qvel, (n, m.nv), torch.float32)):
+            if tuple(tensor.shape) != shape or tensor.dtype != dtype or tensor.device != self._torch_device:
+                raise ValueError(f"set_rows_masked: {label} must be a {dtype} tensor of shape {shape} on "
+                                 f"{self._torch_device}, got {tensor.dtype} {tuple(tensor.shape)} on {tensor.device}")
+        self._marked_t.copy_(mask)
+        self._new_qpos_t.copy_(qpos)
+        self._new_qvel_t.copy_(qvel)
+        for adr in self._quat_adr:  # mj_normalizeQuat: q / |q|, or the identity below mjMINVAL
+            quat = self._new_qpos_t[:, adr : adr + 4]
+            norm = torch.linalg.vector_norm(quat, dim=1, keepdim=True)
+            quat.copy_(torch.where(norm < mujoco.mjMINVAL, self._unit_quat, quat / norm))
+        self._pending_t |= mask
+        with wp.ScopedDevice(self.device), self._after_torch():
+            self._reset_masked()
+        self._masked_pending = True
+        self._updated()
+
+    def forward_pending(self) -> None:
+        """Forward-evaluate the rows put since the last step (their sensors then describe their states).
+
+        The other rows' sensors are kept. Nothing runs when no row is pending; rows of
+        :meth:`set_rows_masked` need no host sync (those of :meth:`set_rows` copy their flags over).
+        """
+        if self._closed:
+            raise RuntimeError("physics used after close()")
+        host_rows = self._pending_rows.any()
+        if not (host_rows or self._masked_pending):
+            return
+        if host_rows:
+            self._pending_t |= torch.from_numpy(self._pending_rows).to(self._torch_device)
+        with wp.ScopedDevice(self.device), self._after_torch():
+            self._forward()
+        self._pending_t.zero_()
+        self._pending_rows[:] = False
+        self._masked_pending = False
+        self._views["sensordata"].invalidate()
+
+    @contextmanager
+    def _after_torch(self) -> Iterator[None]:
+        """Order the enclosed Warp launches after torch's queued work and torch's later work after them.
+
+        CUDA: Warp's stream waits for torch's current stream on entry and torch's for Warp's on exit
+        (GPU-side events, no host sync). CPU: nothing to do, both run in issue order.
+        """
+        if not self.device.is_cuda:
+            yield
+            return
+        current = torch.cuda.current_stream(self._torch_device)
+        if current.cuda_stream not in self._torch_streams:
+            self._torch_streams[current.cuda_stream] = wp.stream_from_torch(current)
+        torch_stream, warp_stream = self._torch_streams[current.cuda_stream], wp.get_stream(self.device)
+        if torch_stream.cuda_stream == warp_stream.cuda_stream:
+            yield
+            return
+        warp_stream.wait_stream(torch_stream)
+        yield
+        torch_stream.wait_stream(warp_stream)
+
     def close(self) -> None:
         """Release the device arrays and the captured graphs; later use raises."""
         if not self._closed:
             self._closed = True
-            self._step = self._reset = self._forward = self._get_state = None
+            self._step = self._reset = self._reset_masked = self._forward = self._get_state = None
             self._views = {}
             self._m = self._d = None

@@ -43,7 +43,9 @@ class ActorCritic(nn.Module):
     def distribution(self, obs: torch.Tensor) -> torch.distributions.Normal:
         """The action distribution at ``obs``."""
         mean = self.actor(self.obs_norm(obs))
-        return torch.distributions.Normal(mean, self.log_std.exp().expand_as(mean))
+        # No argument validation: its checks read the tensors on the host (a sync per step on CUDA);
+        # the standard deviation is exp(.) > 0 by construction.
+        return torch.distributions.Normal(mean, self.log_std.exp().expand_as(mean), validate_args=False)
 
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         """An action for each row of ``obs``: a sample, or the mean when ``deterministic``."""

@@ -61,10 +61,12 @@ class PPOConfig:
     nthread: int | None = None
     """MuJoCo rollout threads of --physics mujoco (None: one per core)"""
     physics: Literal["mujoco", "warp"] = "mujoco"
-    """physics backend: 'mujoco' (C MuJoCo, mujoco.rollout on CPU threads) or 'warp' (MuJoCo Warp on --physics-device;
-    needs pip install '.[warp]'; docs/grove_rl.md, "Physics backends")"""
+    """physics backend: 'mujoco' (C MuJoCo, mujoco.rollout on CPU threads) or 'warp' (MuJoCo Warp on --physics-device,
+    and the whole loop with it: env, policy and PPO update on that device; needs pip install '.[warp]';
+    docs/grove_rl.md, "Physics backends")"""
     physics_device: str | None = None
-    """Warp device of --physics warp: 'cpu', 'cuda' or 'cuda:N' (None: cuda when Warp sees one, else cpu)"""
+    """Warp device of --physics warp, where the policy and update run too: 'cpu', 'cuda' or 'cuda:N' (None: cuda when
+    Warp sees one, else cpu)"""
     checkpoint_every: int = 50
     """save the policy every this many updates (and at the end)"""
     progress_bar: Annotated[bool, arg(name="progress")] = True

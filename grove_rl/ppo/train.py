@@ -21,6 +21,13 @@ Observation statistics are frozen while a rollout is collected, then merged with
 observations; the behaviour log-probabilities and values are recomputed with the new
 statistics before the update, so the PPO ratio starts at 1. Truncated episodes bootstrap
 from the value of their final observation; terminated ones (falls) do not.
+
+With ``physics="warp"`` the env is a :class:`grove_rl.envs.device_env.DeviceBatchedEnv` and the
+whole loop runs on its device (the Warp device, as a torch device): rollout buffer, observation
+statistics, policy, GAE and update, the env's tensors fed to the policy and back without a copy to
+the host per step. The host reads the update's figures once per epoch (the adaptive learning
+rate's KL) and once at its end (the logged row). Callbacks, where given, get ``done`` as a host
+array (one copy per step).
 """
 
 from __future__ import annotations
@@ -33,19 +40,22 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from grove_rl.envs.batched import BatchedMujocoEnv, RewardFn
-from grove_rl.factory import make_vector_env
+from grove_rl.factory import make_device_env, make_vector_env
 from grove_rl.metrics import plot_training_curve, reward_distance
 from grove_rl.ppo.agent import ActorCritic
 from grove_rl.ppo.checkpoint import save_policy
 from grove_rl.ppo.config import PPOConfig
 from grove_rl.rewards.expert import ExpertTask, get_task
+
+if TYPE_CHECKING:
+    from grove_rl.envs.device_env import DeviceBatchedEnv
 
 CSV_FIELDS = (
     "update", "global_step", "wall_s", "steps_per_s", "learning_rate", "policy_loss", "value_loss",
@@ -57,8 +67,9 @@ CSV_FIELDS = (
 class TrainCallback(Protocol):
     """Something that follows a run: told about every environment step and every update."""
 
-    def on_step(self, global_step: int, env: BatchedMujocoEnv, done: np.ndarray) -> None:
-        """After an environment step (``global_step`` counts it; ``done`` flags the rows that were reset)."""
+    def on_step(self, global_step: int, env: BatchedMujocoEnv | DeviceBatchedEnv, done: np.ndarray) -> None:
+        """After an environment step (``global_step`` counts it; ``done``, a host array, flags the rows that were
+        reset; a ``DeviceBatchedEnv``'s state is torch tensors on its device)."""
 
     def on_update(self, update: int, global_step: int) -> None:
         """After a PPO update."""
@@ -145,6 +156,59 @@ class _RunLog:
         self._tb.close()
 
 
+def _collect_device(env: DeviceBatchedEnv, agent: ActorCritic, config: PPOConfig, next_obs: torch.Tensor,
+                    next_done: torch.Tensor, global_step: int = 0, callbacks: Sequence[TrainCallback] = ()
+                    ) -> tuple[_Rollout, torch.Tensor, dict[str, float]]:
+    """:func:`_collect` on a device env: every tensor stays on its device, no host copy per step.
+
+    Returns the rollout, the device tensor of its figures (:data:`_DEVICE_FIGURES`: reward and
+    expert reward summed over steps of the batch mean; count and sums of the ended episodes'
+    return, expert return and length), and the reward terms as :func:`_collect` does.
+    """
+    T, N, device = config.num_steps, config.num_envs, env.device
+    obs = torch.zeros((T, N) + next_obs.shape[1:], device=device)
+    actions = torch.zeros((T, N, env.single_action_space.shape[0]), device=device)
+    rewards, dones = torch.zeros((T, N), device=device), torch.zeros((T, N), device=device)
+    figures = torch.zeros(len(_DEVICE_FIGURES), dtype=torch.float64, device=device)
+    term_sums: dict[str, list[float]] = {}
+    for t in range(T):
+        obs[t], dones[t] = next_obs, next_done
+        with torch.no_grad():
+            actions[t] = agent.act(next_obs)
+            o, r, terminated, truncated, info = env.step(actions[t])
+            for name, value in getattr(env.reward_fn, "last_terms", {}).items():
+                if not math.isnan(value):
+                    term_sums.setdefault(name, []).append(value)
+            done = terminated | truncated
+            if callbacks:
+                done_host = done.cpu().numpy()
+                for callback in callbacks:
+                    callback.on_step(global_step + (t + 1) * N, env, done_host)
+            # truncated episodes bootstrap from their final observation (valued in every row: no sync)
+            rewards[t] = torch.where(truncated, r + config.gamma * agent.value(info["final_obs"]), r)
+            ended, episode = info["_episode"], info["episode"]
+            figures += torch.stack([r.double().mean(), info["expert_reward"].double().mean(), ended.double().sum(),
+                                    episode["r"].sum(), episode["expert"].sum(), episode["l"].double().sum()])
+        next_obs, next_done = o, done.float()
+    terms = {name: math.nan for name in getattr(env.reward_fn, "term_names", ())}
+    terms.update({name: float(np.mean(values)) for name, values in term_sums.items()})
+    return _Rollout(obs, actions, rewards, dones, next_obs, next_done), figures, terms
+
+
+#: The figures of a device rollout, in the order of :func:`_collect_device`'s tensor.
+_DEVICE_FIGURES = ("reward_sum", "expert_sum", "episodes", "return_sum", "expert_return_sum", "length_sum")
+
+
+def _device_rollout_row(figures: torch.Tensor, steps: int) -> dict[str, float]:
+    """The logged figures of a device rollout (one host read): per-step means and episode means."""
+    values = dict(zip(_DEVICE_FIGURES, figures.tolist()))
+    count = values["episodes"]
+    mean = (lambda key: values[key] / count) if count else (lambda key: math.nan)
+    return {"reward_per_step": values["reward_sum"] / steps, "expert_reward_per_step": values["expert_sum"] / steps,
+            "episodes": int(count), "episode_return": mean("return_sum"),
+            "episode_expert_return": mean("expert_return_sum"), "episode_length": mean("length_sum")}
+
+
 def _collect(env: BatchedMujocoEnv, agent: ActorCritic, config: PPOConfig, next_obs: torch.Tensor,
              next_done: torch.Tensor, episodes: dict[str, list[float]], global_step: int = 0,
              callbacks: Sequence[TrainCallback] = ()) -> tuple[_Rollout, dict[str, float], dict[str, float]]:
@@ -209,11 +273,13 @@ def _update(agent: ActorCritic, optimizer: torch.optim.Optimizer, rollout: _Roll
 
     batch = T * N
     minibatch = batch // config.num_minibatches
-    sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0, "clip_fraction": 0.0}
+    # Figures summed in float64 on the policy's device (the same sums as Python floats; read once at the end).
+    names = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
+    sums = torch.zeros(len(names), dtype=torch.float64, device=flat_obs.device)
     count = 0
     for _ in range(config.update_epochs):
-        order = torch.randperm(batch, generator=generator)
-        epoch_kl = 0.0
+        order = torch.randperm(batch, generator=generator, device=generator.device)
+        epoch_kl = torch.zeros((), dtype=torch.float64, device=flat_obs.device)
         for start in range(0, batch, minibatch):
             idx = order[start : start + minibatch]
             dist = agent.distribution(flat_obs[idx])
@@ -232,16 +298,14 @@ def _update(agent: ActorCritic, optimizer: torch.optim.Optimizer, rollout: _Roll
             optimizer.step()
 
             with torch.no_grad():
-                kl = float(_gaussian_kl(old_mu[idx], old_std[idx], dist.mean, dist.stddev))
-            epoch_kl += kl / config.num_minibatches
-            sums["policy_loss"] += policy_loss.item()
-            sums["value_loss"] += value_loss.item()
-            sums["entropy"] += entropy.item()
-            sums["approx_kl"] += kl
-            sums["clip_fraction"] += ((ratio.detach() - 1.0).abs() > config.clip_coef).float().mean().item()
+                kl = _gaussian_kl(old_mu[idx], old_std[idx], dist.mean, dist.stddev).double()
+                epoch_kl += kl / config.num_minibatches
+                clip_fraction = ((ratio - 1.0).abs() > config.clip_coef).float().mean()
+                sums += torch.stack([policy_loss.double(), value_loss.double(), entropy.double(), kl,
+                                     clip_fraction.double()])
             count += 1
-        _adapt_learning_rate(optimizer, epoch_kl, config)
-    return {key: value / count for key, value in sums.items()}
+        _adapt_learning_rate(optimizer, float(epoch_kl), config)  # the one host read per epoch
+    return {key: value / count for key, value in zip(names, sums.tolist())}
 
 
 def _adapt_learning_rate(optimizer: torch.optim.Optimizer, kl: float, config: PPOConfig) -> None:
@@ -288,15 +352,21 @@ def train(config: PPOConfig, run_dir: Path, reward_fn: RewardFn | None = None, o
         else:
             path.unlink(missing_ok=True)
     torch.manual_seed(config.seed)
-    generator = torch.Generator().manual_seed(config.seed)
-    env = make_vector_env(config.env, config.num_envs, config.task, reward_fn, config.max_episode_steps,
-                          config.nthread, physics=config.physics, physics_device=config.physics_device)
+    on_device = config.physics == "warp"  # the device loop (module docstring)
+    if on_device:
+        env = make_device_env(config.env, config.num_envs, config.task, reward_fn, config.max_episode_steps,
+                              config.physics_device)
+    else:
+        env = make_vector_env(config.env, config.num_envs, config.task, reward_fn, config.max_episode_steps,
+                              config.nthread)
+    device = env.device if on_device else torch.device("cpu")
+    generator = torch.Generator(device=device).manual_seed(config.seed)
     config = replace(config, max_episode_steps=env.max_episode_steps)  # the length in use, as saved
     task: ExpertTask = get_task(config.task or env.embodiment.default_task, config.env)
     return_low, return_high = task.return_bounds(env.max_episode_steps)
     widths = config.policy_widths or env.embodiment.policy_widths
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
-    agent = ActorCritic(obs_dim, act_dim, widths, config.init_log_std)
+    agent = ActorCritic(obs_dim, act_dim, widths, config.init_log_std).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate or env.embodiment.learning_rate, eps=1e-5)
     setup = reward_fn.describe() if hasattr(reward_fn, "describe") else None
     (run_dir / "config.json").write_text(json.dumps({**asdict(config), "task": task.name, "reward_setup": setup},
@@ -306,7 +376,8 @@ def train(config: PPOConfig, run_dir: Path, reward_fn: RewardFn | None = None, o
     num_updates = math.ceil(config.total_steps / batch)
     log = _RunLog(run_dir, getattr(reward_fn, "term_names", ()))
     obs, _ = env.reset(seed=config.seed)
-    next_obs, next_done = torch.from_numpy(obs), torch.zeros(config.num_envs)
+    next_obs = obs if on_device else torch.from_numpy(obs)
+    next_done = torch.zeros(config.num_envs, device=device)
     curve_steps: list[float] = []
     curve_returns: list[float] = []
     global_step, start = 0, time.perf_counter()
@@ -322,24 +393,34 @@ def train(config: PPOConfig, run_dir: Path, reward_fn: RewardFn | None = None, o
 
     try:
         for update in range(1, num_updates + 1):
-            episodes: dict[str, list[float]] = {"return": [], "expert": [], "length": []}
-            rollout, stats, terms = _collect(env, agent, config, next_obs, next_done, episodes, global_step, callbacks)
+            if on_device:
+                rollout, figures, terms = _collect_device(env, agent, config, next_obs, next_done, global_step,
+                                                          callbacks)
+            else:
+                episodes: dict[str, list[float]] = {"return": [], "expert": [], "length": []}
+                rollout, stats, terms = _collect(env, agent, config, next_obs, next_done, episodes, global_step,
+                                                 callbacks)
             next_obs, next_done = rollout.next_obs, rollout.next_done
             global_step += batch
             losses = _update(agent, optimizer, rollout, config, generator)
+            if on_device:
+                env.check_overflow()
+                rollout_row = _device_rollout_row(figures, config.num_steps)
+            else:
+                rollout_row = {
+                    **stats, "episodes": len(episodes["expert"]), "episode_return": _mean(episodes["return"]),
+                    "episode_expert_return": _mean(episodes["expert"]), "episode_length": _mean(episodes["length"]),
+                }
             wall = time.perf_counter() - start
             row = {
                 "update": update, "global_step": global_step, "wall_s": wall, "steps_per_s": global_step / wall,
-                "learning_rate": optimizer.param_groups[0]["lr"], **losses,
-                **stats,
-                "episodes": len(episodes["expert"]), "episode_return": _mean(episodes["return"]),
-                "episode_expert_return": _mean(episodes["expert"]), "episode_length": _mean(episodes["length"]),
+                "learning_rate": optimizer.param_groups[0]["lr"], **losses, **rollout_row,
             }
             log.write(row, terms)
             drain_events()
             for callback in callbacks:
                 callback.on_update(update, global_step)
-            if episodes["expert"]:
+            if row["episodes"]:
                 curve_steps.append(global_step)
                 curve_returns.append(row["episode_expert_return"])
             bar.update(batch)
