@@ -215,6 +215,11 @@ def test_the_device_rollout_makes_no_host_read(monkeypatch):
     episodes = figures.tolist()[2]
     assert episodes >= 8  # falls and 10-step truncations happened inside the counted steps
     assert rollout.obs.shape == (24, 8, 4) and rollout.dones.sum() >= 8
+    env.skip_idle_resets = True  # the CPU device's check whether a row ended: a truth test, seen
+    counter.active = True
+    env.step(torch.zeros(8, 1))
+    counter.active = False
+    assert counter.reads() == {"Tensor.__bool__": 1}
     env.close()
 
     numpy_env = make_vector_env("cartpole", 8, physics="warp", physics_device="cpu")
@@ -258,8 +263,10 @@ def test_device_ppo_is_seeded(tmp_path):
     assert strip[0][0]["episodes"] > 0 and strip[0][0]["episode_length"] > 1
 
 
+@pytest.mark.heavy
 def test_ppo_learns_to_keep_the_cartpole_upright_on_the_device_loop(tmp_path):
-    """tests/test_grove_ppo.py's cart-pole learning test, on the device loop (Warp's CPU device; about 13 s here)."""
+    """tests/test_grove_ppo.py's cart-pole learning test, on the device loop (Warp's CPU device): 13 s here
+    with torch on one thread at load 2, 114 s with its two threads at load 5."""
     from grove_rl.ppo import train
 
     config = PPOConfig(env="cartpole", total_steps=40_960, num_envs=16, num_steps=64, seed=1, progress_bar=False,
