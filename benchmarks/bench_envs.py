@@ -10,7 +10,8 @@ One run prints:
      conversion, termination or reset), writing into preallocated arrays;
    - ``env``: ``BatchedMujocoEnv.step`` (reward, body state, observation, flags, autoreset);
    - ``env/bound``: the bound's median step time over the env's; ``(mean)`` the same from total
-     times, ``(CPU time)`` from total process CPU time (all threads).
+     times, ``(CPU time)`` from total process CPU time (all threads); ``env work``: the env's
+     median step time minus the bound's, the env layer's own work per vector step (us).
    The two alternate step by step on the same states: before each timed bound call the bound's
    state rows are set to the env's current ones (untimed), so both do the same physics (the
    same contacts, the same fresh rows after a reset; checked bit for bit at the end) and see
@@ -125,7 +126,7 @@ def bench_bound(name: str, num_envs: int, threads: int, steps: int, blocks: int)
     bound_time, env_time = np.median(walls, axis=0)
     return {"bound": num_envs / bound_time, "env": num_envs / env_time, "share": bound_time / env_time,
             "mean_share": walls[:, 0].sum() / walls[:, 1].sum(), "cpu_share": cpus[:, 0].sum() / cpus[:, 1].sum(),
-            "resets": resets / (steps * blocks)}
+            "work_us": (env_time - bound_time) * 1e6, "resets": resets / (steps * blocks)}
 
 
 def steps_per_second(env: gymnasium.vector.VectorEnv, actions: np.ndarray) -> float:
@@ -171,13 +172,14 @@ def bound_table(names: list[str], num_envs: int, threads: int, steps: int, block
     """Print part 1: the env layer against the raw physics bound, per embodiment."""
     print(f"\n1. env layer vs raw physics bound: {num_envs} envs, {threads} rollout threads, random actions, "
           f"expert reward; {blocks * steps} steps, bound and env alternating on the same states and threads; "
-          f"env/bound from median step times (mean: from total times; CPU time: from total process CPU time)")
+          f"env/bound from median step times (mean: from total times; CPU time: from total process CPU time); "
+          f"env work: median env step time minus the bound's")
     print(f"{'embodiment':<16} {'bound steps/s':>14} {'env steps/s':>12} {'env/bound':>10} {'(mean)':>8} "
-          f"{'(CPU time)':>11} {'resets/step':>12}")
+          f"{'(CPU time)':>11} {'env work us':>12} {'resets/step':>12}")
     for name in names:
         r = bench_bound(name, num_envs, threads, steps, blocks)
         print(f"{name:<16} {r['bound']:>14.0f} {r['env']:>12.0f} {r['share']:>9.0%} {r['mean_share']:>8.0%} "
-              f"{r['cpu_share']:>11.0%} {r['resets']:>12.2f}")
+              f"{r['cpu_share']:>11.0%} {r['work_us']:>12.0f} {r['resets']:>12.2f}")
 
 
 def naive_table(num_envs: int, steps: int) -> None:

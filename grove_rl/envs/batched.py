@@ -17,6 +17,7 @@ last step, the first observation of the next episode, and the last observation i
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 import gymnasium
@@ -33,11 +34,26 @@ from grove_rl.envs.physics import MujocoPhysics, PhysicsBackend
 RewardFn = Callable[[BodyState, torch.Tensor], torch.Tensor]
 
 
-def _float32_tensor(array: np.ndarray) -> torch.Tensor:
-    """A new contiguous float32 tensor holding ``array`` (one cast-and-copy pass)."""
-    out = np.empty(array.shape, np.float32)
-    np.copyto(out, array, casting="same_kind")
-    return torch.from_numpy(out)
+class _Float32Copy:
+    """One step's body arrays (one cast-and-copy of the sensor block), ``qpos`` and ``qvel`` in float32.
+
+    :meth:`tensor` makes the field a :meth:`BodyState.deferred` reads first into a contiguous tensor
+    of these copies, so a reward pays only for the fields it reads and the state stays the caller's
+    to keep (nothing of it is a view of the physics' buffers, which the next step overwrites).
+    """
+
+    __slots__ = ("bodies", "qpos", "qvel")
+
+    def __init__(self, bodies: BodyArrays, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        self.bodies = bodies.astype(np.float32)
+        self.qpos = qpos.astype(np.float32)
+        self.qvel = qvel.astype(np.float32)
+
+    def tensor(self, field: str) -> torch.Tensor:
+        """The contiguous float32 tensor of ``field`` (a ``BodyState`` tensor field)."""
+        if field == "qpos" or field == "qvel":
+            return torch.from_numpy(getattr(self, field))
+        return torch.from_numpy(np.ascontiguousarray(getattr(self.bodies, field)))
 
 
 class BatchedMujocoEnv(VectorEnv):
@@ -95,9 +111,11 @@ class BatchedMujocoEnv(VectorEnv):
         self._ctrl_offset, self._ctrl_scale = embodiment.control_map(self.model)
         self._init_qpos = self._initial_qpos()
         self._noisy_qpos = self._joint_qpos_mask()
+        self._noise_everywhere = bool(self._noisy_qpos.all())  # no free root: every qpos entry gets noise
         self._steps = np.zeros(num_envs, dtype=np.int64)
-        self._episode_return = np.zeros(num_envs)
-        self._episode_expert = np.zeros(num_envs)
+        self._longest = 0  # an upper bound of _steps (exact after a full reset): no truncation test below max
+        self._episode_sums = np.zeros((2, num_envs))  # the return and the expert return of each running episode
+        self._episode_return, self._episode_expert = self._episode_sums
         self._rng = np.random.default_rng()
 
         obs_dim = self.observe().shape[1]
@@ -130,19 +148,14 @@ class BatchedMujocoEnv(VectorEnv):
     def body_state(self, arrays: BodyArrays | None = None) -> BodyState:
         """The per-body state of all environments as float32 torch tensors (see ``BodyState``).
 
-        Every call copies: the tensors are the caller's to keep. ``arrays``: this step's
-        ``_body_arrays()``, when the caller has them already.
+        Every call copies: the tensors are the caller's to keep. The sensor block, ``qpos`` and
+        ``qvel`` are copied now (three cast-and-copy passes); each field becomes a tensor when
+        first read (:meth:`BodyState.deferred`). ``arrays``: this step's ``_body_arrays()``,
+        when the caller has them already.
         """
         arrays = self._body_arrays() if arrays is None else arrays
-        return BodyState(
-            body_names=self.embodiment.body_names,
-            pos=_float32_tensor(arrays.pos),
-            quat=_float32_tensor(arrays.quat),
-            lin_vel=_float32_tensor(arrays.lin_vel),
-            ang_vel=_float32_tensor(arrays.ang_vel),
-            qpos=_float32_tensor(self.qpos),
-            qvel=_float32_tensor(self.qvel),
-        )
+        copies = _Float32Copy(arrays, self.qpos, self.qvel)
+        return BodyState.deferred(self.embodiment.body_names, copies.tensor)
 
     def observe(self) -> np.ndarray:
         """Observations (N, obs_dim) of the current states, float32."""
@@ -182,7 +195,9 @@ class BatchedMujocoEnv(VectorEnv):
         m, e, k = self.model, self.embodiment, len(rows)
         noise = self._rng.uniform(-e.reset_qpos_noise, e.reset_qpos_noise, (k, m.nq))
         qvel = self._rng.normal(0.0, e.reset_qvel_noise, (k, m.nv))
-        self.physics.set_rows(rows, self._init_qpos + noise * self._noisy_qpos, qvel)
+        if not self._noise_everywhere:
+            noise *= self._noisy_qpos
+        self.physics.set_rows(rows, self._init_qpos + noise, qvel)
         self._steps[rows] = 0
         self._episode_return[rows] = 0.0
         self._episode_expert[rows] = 0.0
@@ -192,6 +207,7 @@ class BatchedMujocoEnv(VectorEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._reset_rows(np.arange(self.num_envs))
+        self._longest = 0
         return self.observe(), {}
 
     # ----------------------------------------------------------------- step
@@ -200,25 +216,40 @@ class BatchedMujocoEnv(VectorEnv):
 
         Returns reward (N,), expert reward (N,), terminated (N,) and truncated (N,) for the step.
         """
-        actions = np.asarray(actions, dtype=np.float64)
+        actions = np.asarray(actions)
+        if actions.dtype != np.float32:
+            actions = actions.astype(np.float64)
         if actions.shape != (self.num_envs, self.model.nu):
             raise ValueError(f"actions must have shape {(self.num_envs, self.model.nu)}, got {actions.shape}")
-        actions = np.minimum(np.maximum(actions, -1.0), 1.0)  # np.clip's Python wrapper costs more than the work
+        # Clipped in the actions' own precision (float32 clipped is float64 clipped, rounded: exact); the
+        # controls in float64. np.clip's Python wrapper costs more than the work.
+        actions = np.minimum(np.maximum(actions, -1.0), 1.0)
         self.physics.step(self._ctrl_offset + self._ctrl_scale * actions)
         self._steps += 1
+        self._longest += 1
 
         arrays = self._body_arrays()
         state = self.body_state(arrays)
-        action_t = torch.from_numpy(actions.astype(np.float32))
+        action_t = torch.from_numpy(actions if actions.dtype == np.float32 else actions.astype(np.float32))
         reward = self._evaluate(self.reward_fn, state, action_t)
         expert = reward if self.expert_fn is self.reward_fn else self._evaluate(self.expert_fn, state, action_t)
-        unstable = ~np.isfinite(self.physics.physics_state).all(axis=1)
-        if unstable.any():
+        terminated = self.embodiment.is_fallen(self.qpos, arrays)
+        physics_state = self.physics.physics_state
+        if not math.isfinite(np.add.reduce(physics_state, axis=None)):  # a NaN or inf (or an overflow): which rows?
+            unstable = ~np.isfinite(physics_state).all(axis=1)
             reward[unstable], expert[unstable] = 0.0, 0.0
-        terminated = self.embodiment.is_fallen(self.qpos, arrays) | unstable
-        truncated = (self._steps >= self.max_episode_steps) & ~terminated
-        self._episode_return += reward
-        self._episode_expert += expert
+            terminated = terminated | unstable
+        if self._longest >= self.max_episode_steps:
+            self._longest = int(self._steps.max())  # exact again: rows reset since count from 0
+        if self._longest >= self.max_episode_steps:
+            truncated = (self._steps >= self.max_episode_steps) & ~terminated
+        else:
+            truncated = np.zeros(self.num_envs, dtype=bool)
+        if expert is reward:
+            self._episode_sums += reward
+        else:
+            self._episode_return += reward
+            self._episode_expert += expert
         return reward, expert, terminated, truncated
 
     def _evaluate(self, reward_fn: RewardFn, state: BodyState, action: torch.Tensor) -> np.ndarray:
@@ -228,7 +259,7 @@ class BatchedMujocoEnv(VectorEnv):
             shape = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
             name = getattr(reward_fn, "__name__", repr(reward_fn))
             raise ValueError(f"reward function {name} must return a tensor of shape ({self.num_envs},), got {shape}")
-        if value.requires_grad or value.device.type != "cpu":
+        if value.requires_grad or not value.is_cpu:
             value = value.detach().cpu()
         return value.numpy().astype(np.float64)
 
@@ -238,19 +269,14 @@ class BatchedMujocoEnv(VectorEnv):
         done = terminated | truncated
         info: dict[str, Any] = {"expert_reward": expert}
         obs = self.observe()
-        if done.any():
-            rows = np.flatnonzero(done)
-            final_obs = np.zeros_like(obs)
-            final_obs[rows] = obs[rows]
-            info["final_obs"], info["_final_obs"] = final_obs, done.copy()
-            info["episode"] = {
-                "r": np.where(done, self._episode_return, 0.0),
-                "expert": np.where(done, self._episode_expert, 0.0),
-                "l": np.where(done, self._steps, 0),
-            }
+        rows = done.nonzero()[0]
+        if len(rows):
+            info["final_obs"], info["_final_obs"] = np.where(done[:, None], obs, 0), done
+            returns = np.where(done, self._episode_sums, 0.0)
+            info["episode"] = {"r": returns[0], "expert": returns[1], "l": np.where(done, self._steps, 0)}
             info["_episode"] = done.copy()
             self._reset_rows(rows)
-            obs[rows] = self.observe()[rows]
+            obs = self.observe()  # the other rows' states are untouched: their observations are the same
         return obs, reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:

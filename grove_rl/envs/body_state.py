@@ -11,11 +11,17 @@ All quantities are in the world frame, z up, metres and radians:
 - ``qpos`` (N, nq) and ``qvel`` (N, nv): MuJoCo's generalised coordinates.
 
 ``B`` indexes bodies in the embodiment's documented order (``body_names``).
+
+A state is built from its tensors, ``BodyState(body_names, pos, quat, ...)``, or with
+:meth:`BodyState.deferred` from a function that makes each tensor when it is first read (the
+batched environment's states: a reward that reads only ``quat`` never pays for the others).
+Either way it is a frozen dataclass (``dataclasses.replace`` works) and every field reads the same.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import torch
@@ -35,6 +41,31 @@ class BodyState:
     qpos: torch.Tensor
     qvel: torch.Tensor
 
+    @classmethod
+    def deferred(cls, body_names: tuple[str, ...], make: Callable[[str], torch.Tensor]) -> BodyState:
+        """A state whose tensor fields are made by ``make(field_name)`` on their first read, then kept.
+
+        ``make`` must give what the field would have held had the state been built eagerly: it
+        is called at any later time, so it reads a copy of the step's data, not a live buffer.
+        """
+        state = object.__new__(cls)
+        object.__setattr__(state, "body_names", body_names)
+        object.__setattr__(state, "_make", make)
+        return state
+
+    def __getattr__(self, name: str) -> torch.Tensor:
+        # Reached only for attributes not set: the tensor fields of a deferred state not read yet.
+        make = self.__dict__.get("_make")
+        if make is None or name not in _TENSOR_FIELDS:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        value = make(name)
+        object.__setattr__(self, name, value)
+        return value
+
+    def __getstate__(self) -> dict[str, object]:
+        """What a pickle or a copy holds: every field (a deferred state's tensors made now)."""
+        return {name: getattr(self, name) for name in ("body_names", *_FIELD_ORDER)}
+
     def index(self, name: str) -> int:
         """Index of body ``name`` along the body axis."""
         try:
@@ -44,7 +75,11 @@ class BodyState:
 
     def axis(self, name: str, which: int) -> torch.Tensor:
         """World direction (N, 3) of the body's local axis ``which`` (0 = x, 1 = y, 2 = z)."""
-        return quat_axis(self.quat[:, self.index(name)], which)
+        return quat_axis(self.quat.select(1, self.index(name)), which)
+
+
+_FIELD_ORDER = ("pos", "quat", "lin_vel", "ang_vel", "qpos", "qvel")
+_TENSOR_FIELDS = frozenset(_FIELD_ORDER)
 
 
 def _rotation_coefficients() -> np.ndarray:
@@ -76,13 +111,14 @@ def quat_rotate(quat: torch.Tensor, local: tuple[float, float, float]) -> torch.
     ``R(q) v`` is quadratic in q: one outer product and one small matrix product, a handful of
     tensor operations whatever the batch shape (a reward's cost is mostly per-operation overhead).
     """
-    key = (tuple(float(v) for v in local), quat.dtype, quat.device)
-    if key not in _FORMS:
-        vec = np.asarray(key[0])
+    key = (local if isinstance(local, tuple) else tuple(local), quat.dtype, quat.device)
+    forms = _FORMS.get(key)  # (0, 0, 1) and (0.0, 0.0, 1.0) are one key
+    if forms is None:
+        vec = np.asarray(key[0], dtype=np.float64)
         form = np.einsum("ijab,b->ija", _ROTATION_COEFFICIENTS, vec).reshape(16, 3)
-        _FORMS[key] = (torch.as_tensor(form, dtype=quat.dtype, device=quat.device),
-                       torch.as_tensor(vec, dtype=quat.dtype, device=quat.device))
-    form, offset = _FORMS[key]
+        forms = _FORMS[key] = (torch.as_tensor(form, dtype=quat.dtype, device=quat.device),
+                               torch.as_tensor(vec, dtype=quat.dtype, device=quat.device))
+    form, offset = forms
     products = (quat.unsqueeze(-1) * quat.unsqueeze(-2)).flatten(-2)
     return products @ form + offset  # the offset added last, as in quat_to_matrix's "1 - 2 (...)"
 

@@ -8,7 +8,6 @@ the observation and the fall test.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -26,6 +25,8 @@ _BODY_SENSORS = (
     (mujoco.mjtSensor.mjSENS_FRAMELINVEL, 3),
     (mujoco.mjtSensor.mjSENS_FRAMEANGVEL, 3),
 )
+#: Where each sensor's run starts in the block, in values per body.
+_FIELD_OFFSETS = tuple(sum(width for _, width in _BODY_SENSORS[:i]) for i in range(len(_BODY_SENSORS)))
 
 
 def _sensor_name(body: str, sensor_type: mujoco.mjtSensor) -> str:
@@ -39,44 +40,58 @@ class BodyArrays:
     views of the sensor block of :meth:`Embodiment.build_model` starting at ``address``.
     ``sensordata`` (a callable returning the (N, nsensordata) array) is called on the first
     use of a field, so an observation or fall test that never looks at the bodies never makes
-    the physics evaluate them (the body sensors of freshly reset rows are computed on demand).
+    the physics evaluate them (the body sensors of freshly reset rows are computed on demand);
+    each field's view is made when it is read.
     """
 
     def __init__(self, sensordata: Callable[[], np.ndarray], address: int, nbody: int) -> None:
         self._sensordata, self._address, self._nbody = sensordata, address, nbody
+        self._read: np.ndarray | None = None
 
     @staticmethod
     def from_sensordata(sensordata: np.ndarray, address: int, nbody: int) -> BodyArrays:
         """The body arrays of an (N, nsensordata) sensor array at hand."""
         return BodyArrays(lambda: sensordata, address, nbody)
 
-    @functools.cached_property
-    def _views(self) -> tuple[np.ndarray, ...]:
-        data, views, start = self._sensordata(), [], self._address
-        for _, width in _BODY_SENSORS:
-            views.append(data[:, start : start + width * self._nbody].reshape(len(data), self._nbody, width))
-            start += width * self._nbody
-        return tuple(views)
+    def _data(self) -> np.ndarray:
+        """The sensor array, read on the first call."""
+        if self._read is None:
+            self._read = self._sensordata()
+        return self._read
+
+    def _field(self, which: int) -> np.ndarray:
+        """The view (N, B, width) of sensor ``which`` of the block (in ``_BODY_SENSORS`` order)."""
+        data, nbody = self._data(), self._nbody
+        start = self._address + _FIELD_OFFSETS[which] * nbody
+        width = _BODY_SENSORS[which][1]
+        return data[:, start : start + width * nbody].reshape(len(data), nbody, width)
+
+    def astype(self, dtype: type) -> BodyArrays:
+        """These body arrays copied to ``dtype`` in one pass over the (numpy) sensor block: the
+        caller's to keep, not views of the physics' buffers; its fields are views of the copy."""
+        start = self._address
+        block = self._data()[:, start : start + SENSOR_WIDTH * self._nbody].astype(dtype)
+        return BodyArrays.from_sensordata(block, 0, self._nbody)
 
     @property
     def pos(self) -> np.ndarray:
         """Body frame origins (N, B, 3)."""
-        return self._views[0]
+        return self._field(0)
 
     @property
     def quat(self) -> np.ndarray:
         """Body frame orientations (N, B, 4), (w, x, y, z)."""
-        return self._views[1]
+        return self._field(1)
 
     @property
     def lin_vel(self) -> np.ndarray:
         """Linear velocities of the body frame origins (N, B, 3)."""
-        return self._views[2]
+        return self._field(2)
 
     @property
     def ang_vel(self) -> np.ndarray:
         """Angular velocities of the bodies (N, B, 3)."""
-        return self._views[3]
+        return self._field(3)
 
 
 ObserveFn = Callable[[np.ndarray, np.ndarray, BodyArrays], np.ndarray]

@@ -94,13 +94,15 @@ class MujocoPhysics:
         self._control = np.zeros((num_envs, k, m.nu))
         self._traj_state = np.zeros((num_envs, k, self._nstate))
         self._traj_sensor = np.zeros((num_envs, k, m.nsensordata))
-        self._sensors = np.zeros((num_envs, m.nsensordata))
+        self._sensors = self._traj_sensor[:, -1]  # the last substep's sensors, in place (no copy a step)
         self._stale = np.zeros(num_envs, dtype=bool)  # rows set since the last step: sensors not yet evaluated
+        self._any_stale = False
         self._qpos_slice = slice(1, 1 + m.nq)  # FULLPHYSICS layout: time, qpos, qvel, act, ...
         self._qvel_slice = slice(1 + m.nq, 1 + m.nq + m.nv)
         self._check_state_layout()
         self._default_state = np.zeros(self._nstate)  # mj_resetData's state: time 0, qpos0, zero velocity, ...
         mujoco.mj_getState(m, self._scratch, self._default_state, STATE_SPEC)
+        self._default_rows = np.tile(self._default_state, (num_envs, 1))  # set_rows copies a prefix
         free_or_ball = [int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)]
         self._has_quaternions = bool(np.isin(m.jnt_type, free_or_ball).any())
 
@@ -134,7 +136,7 @@ class MujocoPhysics:
     @property
     def sensordata(self) -> np.ndarray:
         """Sensor values (N, nsensordata), timed as the module docstring says."""
-        if self._stale.any():
+        if self._any_stale:
             self._evaluate_stale()
         return self._sensors
 
@@ -154,8 +156,8 @@ class MujocoPhysics:
             nstep=self.frame_skip, state=self._traj_state, sensordata=self._traj_sensor, chunk_size=self._chunk_size,
         )
         self._state[:] = self._traj_state[:, -1]
-        self._sensors[:] = self._traj_sensor[:, -1]
-        self._stale[:] = False
+        if self._any_stale:
+            self._stale[:], self._any_stale = False, False
 
     def set_rows(self, rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Put rows ``rows`` (k,) in states ``qpos`` (k, nq), ``qvel`` (k, nv), forward-evaluated.
@@ -165,14 +167,14 @@ class MujocoPhysics:
         next read (one ``mj_forward`` per row), which an autoreset before the next ``step``
         often never does.
         """
-        state = self._state
-        state[rows] = self._default_state
-        state[rows, self._qpos_slice] = qpos
-        state[rows, self._qvel_slice] = qvel
+        new = self._default_rows[: len(rows)].copy()  # built apart, then one indexed write
+        new[:, self._qpos_slice] = qpos
+        new[:, self._qvel_slice] = qvel
         if self._has_quaternions:
-            for row in rows.tolist():
-                mujoco.mj_normalizeQuat(self.model, state[row, self._qpos_slice])
-        self._stale[rows] = True
+            for row in new:
+                mujoco.mj_normalizeQuat(self.model, row[self._qpos_slice])
+        self._state[rows] = new
+        self._stale[rows], self._any_stale = True, True
 
     def _evaluate_stale(self) -> None:
         """Forward-evaluate the rows set since the last step, for their sensors."""
@@ -181,7 +183,7 @@ class MujocoPhysics:
             mujoco.mj_setState(m, d, self._state[row], STATE_SPEC)
             mujoco.mj_forward(m, d)
             self._sensors[row] = d.sensordata
-        self._stale[:] = False
+        self._stale[:], self._any_stale = False, False
 
     def close(self) -> None:
         """Stop the rollout thread pool."""
