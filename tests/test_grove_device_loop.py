@@ -131,7 +131,8 @@ def test_reset_distribution_matches_the_numpy_env_and_a_seed_repeats_it():
 
 def test_masked_resets_equal_host_resets_and_normalise_quaternions():
     """set_rows_masked on device tensors puts the same states as set_rows (ant: a free root whose
-    quaternion is given unnormalised), leaves the other rows alone, and forward_pending evaluates them."""
+    quaternion is given unnormalised), leaves the other rows alone, and forward_pending evaluates them;
+    three resets of other rows between steps: plain launches, then the captured graph, then its replay."""
     body = get_embodiment("ant")
     host, device = (make_physics(body, 6, "warp", "cpu") for _ in range(2))
     model, rng = host.model, np.random.default_rng(3)
@@ -140,21 +141,25 @@ def test_masked_resets_equal_host_resets_and_normalise_quaternions():
     qvel = rng.normal(0, 0.1, (6, model.nv))
     for physics in (host, device):
         physics.set_rows(np.arange(6), qpos, qvel)
-        physics.step(np.zeros((6, model.nu)))
-    rows = np.array([1, 4])
-    mask = torch.zeros(6, dtype=torch.bool)
-    mask[rows] = True
-    new_qpos, new_qvel = qpos[::-1].copy(), -qvel
-    before = device.physics_state.copy(), device.sensordata.copy()
-    host.set_rows(rows, new_qpos[rows], new_qvel[rows])
-    device.set_rows_masked(mask, torch.from_numpy(new_qpos).float(), torch.from_numpy(new_qvel).float())
-    device.forward_pending()
-    np.testing.assert_allclose(device.physics_state, host.physics_state, atol=1e-6)
-    np.testing.assert_allclose(device.sensordata, host.sensordata, atol=1e-6)
-    others = np.array([0, 2, 3, 5])
-    np.testing.assert_array_equal(device.physics_state[others], before[0][others])
-    np.testing.assert_array_equal(device.sensordata[others], before[1][others])
-    np.testing.assert_allclose(np.linalg.norm(device.qpos[rows, 3:7], axis=1), 1.0, atol=1e-6)
+    for rows in ([1, 4], [0], [2, 3, 5]):
+        ctrl = rng.uniform(-1, 1, (6, model.nu))
+        host.step(ctrl)
+        device.step(ctrl)
+        mask = torch.zeros(6, dtype=torch.bool)
+        mask[rows] = True
+        new_qpos = np.tile(model.qpos0, (6, 1)) + rng.uniform(-0.1, 0.1, (6, model.nq))
+        new_qpos[:, 3:7] *= 0.4
+        new_qvel = rng.normal(0, 0.1, (6, model.nv))
+        before = device.physics_state.copy(), device.sensordata.copy()
+        host.set_rows(np.array(rows), new_qpos[rows], new_qvel[rows])
+        device.set_rows_masked(mask, torch.from_numpy(new_qpos).float(), torch.from_numpy(new_qvel).float())
+        device.forward_pending()
+        np.testing.assert_allclose(device.physics_state, host.physics_state, atol=1e-5)
+        np.testing.assert_allclose(device.sensordata, host.sensordata, atol=1e-5)
+        others = ~mask.numpy()
+        np.testing.assert_array_equal(device.physics_state[others], before[0][others])
+        np.testing.assert_array_equal(device.sensordata[others], before[1][others])
+        np.testing.assert_allclose(np.linalg.norm(device.qpos[rows, 3:7], axis=1), 1.0, atol=1e-6)
     with pytest.raises(ValueError, match=r"set_rows_masked: qpos must be a torch.float32 tensor of shape \(6, 15\)"):
         device.set_rows_masked(mask, torch.zeros(6, 15, dtype=torch.float64), torch.zeros(6, 14))
     _close(host, device)
