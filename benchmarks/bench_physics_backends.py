@@ -210,7 +210,8 @@ def main() -> None:
         envs, steps = (args.cuda_ppo_envs, args.cuda_ppo_steps) if device == "cuda" else (args.ppo_envs, args.ppo_steps)
         rate, wall = ppo_rate(args.ppo_env, steps, envs, physics, device)
         label = physics if device is None else f"warp:{device}"
-        print(f"  {label:<11} {envs:>6} worlds {steps:>8} steps {rate:>9.0f} env-steps/s end to end ({wall:.1f} s wall)")
+        print(f"  {label:<11} {envs:>6} worlds {steps:>8} steps {rate:>9.0f} env-steps/s end to end "
+              f"({wall:.1f} s wall)")
 
 
 if __name__ == "__main__":

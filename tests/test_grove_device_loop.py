@@ -245,7 +245,8 @@ def test_device_env_errors():
         env.step(torch.zeros(3, 1))
     env._tensors.overflow[2] = 1  # as MuJoCo Warp flags a world that ran out of constraint rows
     env.step(torch.zeros(4, 1))
-    with pytest.raises(RuntimeError, match=r"cartpole: MuJoCo Warp ran out of room .* in 1 of 4 worlds \(first \[2\]\)"):
+    overflowed = r"cartpole: MuJoCo Warp ran out of room .* in 1 of 4 worlds \(first \[2\]\)"
+    with pytest.raises(RuntimeError, match=overflowed):
         env.check_overflow()
     env.close()
     from grove_rl.envs.device_env import DeviceBatchedEnv
