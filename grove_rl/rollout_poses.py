@@ -60,7 +60,7 @@ class RolloutPoseRecorder:
             raise ValueError(f"rollout poses: the body map is humanoid15's; {env.embodiment.name!r} has other bodies")
         rows = np.flatnonzero(~np.asarray(done, bool))
         if len(rows):
-            self._quats.append(env.body_state().quat.numpy()[rows])
+            self._quats.append(env.body_state().quat.cpu().numpy()[rows])  # a device env's tensors may be on CUDA
             self._rows.append(rows)
             self._frames.append(np.full(len(rows), global_step, np.int64))
 
