@@ -218,7 +218,7 @@ class BatchedMujocoEnv(VectorEnv):
         """
         actions = np.asarray(actions)
         if actions.dtype != np.float32:
-            actions = actions.astype(np.float64)
+            actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != (self.num_envs, self.model.nu):
             raise ValueError(f"actions must have shape {(self.num_envs, self.model.nu)}, got {actions.shape}")
         # Clipped in the actions' own precision (float32 clipped is float64 clipped, rounded: exact); the
