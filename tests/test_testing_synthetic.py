@@ -7,7 +7,7 @@ from pose2clip.formats.shard_verify import verify_shards
 from pose2clip.formats.shards import read_index
 from pose2clip.skeleton import SMPL_JOINT_NAMES, forward_kinematics
 from pose2clip.testing.generator import random_motion
-from pose2clip.testing.synthetic import KERNEL_SCALES, synthetic_features, write_synthetic_shards
+from pose2clip.testing.synthetic import KERNEL_SCALE, synthetic_features, write_synthetic_shards
 
 
 def _unit_cosines(features: np.ndarray) -> np.ndarray:
@@ -26,15 +26,16 @@ def _body_points(root_orient: np.ndarray, body_pose: np.ndarray) -> np.ndarray:
     return np.concatenate([rel, rel + 0.1 * rot[..., 0], rel + 0.1 * rot[..., 2]], axis=1)
 
 
-def test_the_kernel_teachers_cosine_is_the_mean_gaussian_kernel_of_body_point_distances():
+def test_the_kernel_teachers_pooled_cosine_is_the_gaussian_kernel_of_body_point_distances():
     motion = random_motion(60, seed=3)
     root, body = motion.root_orient[::6], motion.body_pose[::6]  # 10 poses, 0.2 s apart: near and far pairs
-    features = synthetic_features(root, body, np.zeros(len(root)), dim=12_000, views=(0.0,), teacher="kernel")
+    features = synthetic_features(root, body, np.zeros(len(root)), dim=12_000, teacher="kernel")  # five views
     points = _body_points(root, body).reshape(len(root), -1)
     d2 = ((points[:, None] - points[None]) ** 2).sum(-1)
-    kernel = np.mean([np.exp(-d2 / (2 * s**2)) for s in KERNEL_SCALES], axis=0)
+    kernel = np.exp(-d2 / (2 * KERNEL_SCALE**2))
     cosines = _unit_cosines(features)
-    assert np.abs(cosines - kernel).max() < 0.04  # random Fourier features: error ~ 1/sqrt(4000 per scale)
+    # random Fourier features: error ~ 1/sqrt(2 * 12000); the views' own features: no cross-view terms
+    assert np.abs(cosines - kernel).max() < 0.04
     assert kernel.min() < 0.6  # the pairs span the kernel's range, not only its top
     # different views of one pose are different features (the body turned), its pooled feature one
     turned = synthetic_features(root[:1], body[:1], np.zeros(1), dim=512, teacher="kernel")

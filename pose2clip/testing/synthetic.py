@@ -13,10 +13,14 @@ Two teachers (:data:`TEACHERS`):
 - ``"kernel"``: random Fourier features (Rahimi and Recht) of body points: the joints and, on
   each joint's frame, points 10 cm along its x and z axes (a twist moves them, as it turns a
   rendered body's surface), relative to the pelvis. The cosine of two poses' features is then
-  close to the mean over :data:`KERNEL_SCALES` of ``exp(-d^2 / (2 s^2))``, ``d`` the distance
-  between their point sets: 1 for the same pose, falling with every body point's displacement,
-  at several scales so it slopes from far away and peaks sharply. It is the teacher a pose
-  imitation check needs: the reward's optimum among reachable poses is the goal.
+  close to ``exp(-d^2 / (2 s^2))``, ``d`` the distance between their point sets and ``s``
+  :data:`KERNEL_SCALE`: 1 for the same pose, falling with every body point's displacement, and
+  still sloping from the rest pose to one with both arms raised (``d^2`` about 14 m^2: the 72
+  points move). Each view has its own random
+  features, so the views' mean feature keeps that cosine (with shared ones, a pose's view turned
+  by 90 degrees would match the other pose's front view: an arm raised forward would look
+  like one raised sideways). It is the teacher a pose imitation check needs: the reward's
+  optimum among reachable poses is the goal.
 
 Shards follow pose2clip.formats.shards exactly.
 """
@@ -39,8 +43,10 @@ from pose2clip.testing.generator import random_motion
 
 #: The synthetic teachers (module docstring).
 TEACHERS = ("smooth", "kernel")
-#: Length scales (m) of the kernel teacher's Gaussian kernels, one block of features each.
-KERNEL_SCALES = (0.75, 1.5, 3.0)
+#: Length scale (m) of the kernel teacher's Gaussian kernel. (Mixtures of scales, 0.75 to 4 m, split the
+#: features into blocks, whose random-feature noise, about 1/sqrt(2 * block width), then changed which of
+#: two early arm raises the teacher preferred from one seed to the next.)
+KERNEL_SCALE = 2.0
 #: Distance (m) of the kernel teacher's axis points from their joint.
 AXIS_POINT_OFFSET = 0.1
 
@@ -50,10 +56,10 @@ def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: n
     """Features (N, V, dim) float32 of each pose seen from each view, by ``teacher``.
 
     ``"smooth"``: ``c + W2 tanh(W1 p_v)``, ``p_v`` the 24 joints relative to the pelvis turned by
-    the view's angle about y plus the pelvis height, ``c`` a common offset. ``"kernel"``: blocks
-    ``sqrt(2 / D_b) cos(W_b q_v / s_b + b_b)`` of the body points ``q_v`` (joints and axis points,
-    relative to the pelvis, turned by the view), ``W_b`` standard normal, ``b_b`` uniform in
-    [0, 2 pi), one block per scale ``s_b`` of :data:`KERNEL_SCALES` (the pelvis height unused).
+    the view's angle about y plus the pelvis height, ``c`` a common offset. ``"kernel"``:
+    ``sqrt(2 / dim) cos(W q_v / s + b)`` of the body points ``q_v`` (joints and axis points,
+    relative to the pelvis, turned by the view), ``W`` standard normal and ``b`` uniform in
+    [0, 2 pi), drawn for each view, ``s`` :data:`KERNEL_SCALE` (the pelvis height unused).
     """
     if teacher not in TEACHERS:
         raise ValueError(f"teacher: expected one of {TEACHERS}, found {teacher!r}")
@@ -62,11 +68,8 @@ def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: n
     rel = pos - pos[:, :1]
     if teacher == "kernel":
         rel = np.concatenate([rel] + [rel + AXIS_POINT_OFFSET * rot[..., axis] for axis in (0, 2)], axis=1)
-        blocks = np.array_split(np.arange(dim), len(KERNEL_SCALES))
-        weights = np.concatenate([rng.normal(0, 1 / scale, (rel.shape[1] * 3, len(b)))
-                                  for scale, b in zip(KERNEL_SCALES, blocks)], axis=1)
-        phases = rng.uniform(0, 2 * np.pi, dim)
-        amplitude = np.concatenate([np.full(len(b), np.sqrt(2 / len(b))) for b in blocks])
+        weights = [rng.normal(0, 1 / KERNEL_SCALE, (rel.shape[1] * 3, dim)) for _ in views]
+        phases = [rng.uniform(0, 2 * np.pi, dim) for _ in views]
     else:
         w1 = rng.normal(0, 0.4, (73, 128))
         w2 = rng.normal(0, 1.0 / np.sqrt(128), (128, dim))
@@ -77,7 +80,7 @@ def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: n
         turn = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
         points = (rel @ turn.T).reshape(len(pos), -1)
         if teacher == "kernel":
-            out[:, v] = amplitude * np.cos(points @ weights + phases)
+            out[:, v] = np.sqrt(2 / dim) * np.cos(points @ weights[v] + phases[v])
         else:
             p = np.concatenate([points, np.asarray(height)[:, None]], axis=1)
             out[:, v] = common + np.tanh(p @ w1) @ w2
