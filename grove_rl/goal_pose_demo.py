@@ -46,12 +46,21 @@ class GoalPoseDemo:
     """the key pose to imitate (``pose2clip.eval.key_poses``)"""
     sequences: int = 1000
     """synthetic motions in the shards (50 frames each)"""
-    humanoid_sequences: int = 500
+    humanoid_sequences: int = 1000
     """further motions of 50 frames in the shards: humanoid15 moving between random joint angles within its
     ranges (:func:`humanoid_motions`), the poses PPO visits; the synthetic motions keep human ranges, which
     leave out e.g. an arm swung back and twisted, where Pose2CLIP then guessed R_V 0.04 above the teacher"""
-    feature_dim: int = 64
-    """width of the synthetic teacher's features"""
+    humanoid_still: float = 0.5
+    """share of the bodies held at rest in each humanoid motion (:func:`humanoid_motions`); with all hinges
+    moving, Pose2CLIP ranked an arm raised forward above one raised sideways early in the raise, against the
+    teacher, and PPO raised the right arm forward (docs/grove_rl.md, "Learning demo")"""
+    teacher: str = "kernel"
+    """the synthetic teacher (``pose2clip.testing.synthetic.TEACHERS``): "kernel", whose cosine falls with the
+    distance between two poses' body points; "smooth"'s is nearly flat among arms-up poses and blind to a limb's
+    twist, and PPO then settled in whichever arms-up pose it met first (docs/grove_rl.md, "Learning demo")"""
+    feature_dim: int = 1024
+    """width of the synthetic teacher's features (random features: their noise on a cosine is about
+    1/sqrt(2 * width))"""
     encoding: str = "amp15_rot6d"
     """Pose2CLIP's input encoding (amp15_euler jumps at +-pi, which an elbow bent past 90 degrees sits on)"""
     hidden: list[int] = field(default_factory=lambda: [256, 1024])
@@ -78,15 +87,23 @@ class GoalPoseDemo:
     """torch CPU threads"""
 
 
-def humanoid_motions(sequences: int, frames: int = 50, seed: int = 0) -> list[PoseSequence]:
-    """Canonical motions of humanoid15: each from one random joint configuration to another (uniform within the
-    hinges' ranges, linear in the joint angles), the pelvis upright (:func:`grove_rl.body_map.hinge_angles_to_poses`)."""
+def humanoid_motions(sequences: int, frames: int = 50, seed: int = 0, still: float = 0.0) -> list[PoseSequence]:
+    """Canonical motions of humanoid15: each from one random joint configuration to another (linear in the joint
+    angles), the pelvis upright (:func:`grove_rl.body_map.hinge_angles_to_poses`). Each body's hinges are uniform
+    within their ranges or, with probability ``still`` per body and motion, at rest throughout: the poses of a
+    policy that moves some limbs and holds the rest (arms raised, legs and trunk still), which uniform
+    configurations of all 26 hinges almost never show."""
     rng = np.random.default_rng(seed + 7_000_003)
     low, high = np.array([h.low for h in hinges()]), np.array([h.high for h in hinges()])
+    body_of = np.array([h.body for h in hinges()])
+    bodies = np.unique(body_of)
     blend = np.linspace(0.0, 1.0, frames)[:, None]
     out = []
     for i in range(sequences):
         start, end = rng.uniform(low, high, (2, len(low)))
+        if still:
+            moving = np.isin(body_of, bodies[rng.random(len(bodies)) >= still])
+            start, end = start * moving, end * moving
         out.append(hinge_angles_to_poses(start + blend * (end - start), sequence=f"humanoid15-{i:05d}"))
     return out
 
@@ -116,7 +133,7 @@ def run_goal_pose_demo(out: str | os.PathLike, demo: GoalPoseDemo | None = None,
 
     shards = timed("shards", lambda: write_synthetic_shards(
         out / "shards", sequences=demo.sequences, frames=50, shard_rows=10_000, dim=demo.feature_dim, seed=demo.seed,
-        motions=humanoid_motions(demo.humanoid_sequences, 50, demo.seed)))
+        motions=humanoid_motions(demo.humanoid_sequences, 50, demo.seed, demo.humanoid_still), teacher=demo.teacher))
     fitted = timed("fit", lambda: fit(shards, out / "pose2clip", FitOptions(
         encoding=demo.encoding, hidden=list(demo.hidden), clusters=100, max_epochs=demo.fit_epochs, batch_size=512,
         lr=2e-3, seed=demo.seed, progress_bar=progress, threads=demo.threads, eval_poses=1000, overwrite=True)))

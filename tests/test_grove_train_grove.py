@@ -286,24 +286,25 @@ def test_grove_train_runs_a_reward_file_without_an_llm_and_refuses_bad_flag_sets
 
 @pytest.mark.heavy
 def test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms(tmp_path):
-    """The learning demo, shortened (about 3 minutes on 2 cores): shards, fit, 300k PPO steps, rollouts.
+    """The learning demo, shortened (about 6 CPU minutes): shards, a 10-epoch fit, 300k PPO steps, rollouts.
 
-    Measured (docs/grove_rl.md, "Learning demo"): R_V per step 0.738 -> 0.943, segment error 0.77x
-    (0.75x over the last steps), wrists above the head on 41% of the last steps (45% of the last
-    update's sampled steps). The joint-angle error does not fall (2.3x): the demo's criterion is not
-    met, see the docs for why; this checks that R_V moves the arms up.
+    Measured (docs/grove_rl.md, "Learning demo"): R_V per step 0.31 -> 0.92, hinge error 0.77x,
+    body-rotation error 0.57x, segment error 0.35x over the last steps, wrists above the head on
+    44% of the last steps (94% of the last update's sampled steps). The full demo (800k steps, 20
+    epochs) halves the hinge error (0.20x with seed 0); this checks that the short run is on its way.
     """
     from grove_rl.goal_pose_demo import GoalPoseDemo, run_goal_pose_demo
 
     summary = run_goal_pose_demo(tmp_path, GoalPoseDemo(fit_epochs=10, total_steps=300_000))
     before, after = summary["untrained"], summary["trained"]
     assert before["wrists_above_head"] == 0.0  # the untrained policy holds about the rest pose
-    # where the limbs point gets closer to the goal, and the wrists go above the head
-    assert after["segment_error_deg"] < 0.9 * before["segment_error_deg"]
-    assert after["tail_segment_error_deg"] < 0.9 * before["tail_segment_error_deg"]
+    # the joints get closer to the goal's, the limbs point closer to it, and the wrists go above the head
+    assert after["hinge_error_deg"] < 0.9 * before["hinge_error_deg"]
+    assert after["body_error_deg"] < 0.75 * before["body_error_deg"]
+    assert after["tail_segment_error_deg"] < 0.6 * before["tail_segment_error_deg"]
     assert after["tail_wrists_above_head"] >= 0.25
-    assert summary["ppo"]["last_expert_per_step"] > 0.3  # the training episodes' steps, stochastic actions
-    assert summary["ppo"]["last_r_v"] > summary["ppo"]["first_r_v"] + 0.15
+    assert summary["ppo"]["last_expert_per_step"] > 0.5  # the training episodes' steps, stochastic actions
+    assert summary["ppo"]["last_r_v"] > summary["ppo"]["first_r_v"] + 0.4
 
 
 @pytest.mark.heavy
