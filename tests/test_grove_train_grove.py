@@ -284,6 +284,25 @@ def test_grove_train_runs_a_reward_file_without_an_llm_and_refuses_bad_flag_sets
     assert not (tmp_path / "bad" / "progress.csv").exists()
 
 
+def test_humanoid_motions_hold_the_bodies_they_draw_still_at_rest():
+    """The demo's humanoid motions: ``still`` is the share of bodies held at the rest pose for a whole motion."""
+    from grove_rl.body_map import hinge_angles_to_poses
+    from grove_rl.goal_pose_demo import humanoid_motions
+
+    rest = hinge_angles_to_poses(np.zeros((1, len(hinges()))))
+    held = humanoid_motions(3, frames=4, still=1.0)
+    assert all(np.allclose(m.body_pose, rest.body_pose, atol=1e-9) for m in held)
+
+    def joints_at_rest(motion):  # (21,) SMPL body joints at rest on every frame
+        return np.isclose(motion.body_pose, rest.body_pose, atol=1e-9).all(axis=(0, 2))
+
+    moving = [joints_at_rest(m) for m in humanoid_motions(40, frames=2, still=0.0)]
+    driven = ~np.logical_and.reduce(moving)  # the joints humanoid15's hinges turn (not toes, collars, ...)
+    assert driven.sum() >= 10 and not np.any([r[driven].any() for r in moving])  # still=0: none at rest
+    held_share = np.mean([joints_at_rest(m)[driven].mean() for m in humanoid_motions(40, frames=2, still=0.5)])
+    assert 0.3 < held_share < 0.7
+
+
 @pytest.mark.heavy
 def test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms(tmp_path):
     """The learning demo, shortened (about 6 CPU minutes): shards, a 10-epoch fit, 300k PPO steps, rollouts.
