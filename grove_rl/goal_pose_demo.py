@@ -2,8 +2,9 @@
 
 Three stages, each an arrow of the project's data flow, all on the CPU in minutes:
 
-1. shards: smooth random SMPL motions with "CLIP features" a known function of the joint
-   positions from the five views (``pose2clip.testing.synthetic``, the synthetic teacher);
+1. shards: smooth random SMPL motions and motions of humanoid15 with "CLIP features" a known
+   function of the body's points seen from the five views (``pose2clip.testing.synthetic``'s
+   kernel teacher: their cosine falls with the distance between two poses' points);
 2. ``pose2clip.model.fit.fit``: a small Pose2CLIP on an ``amp15_*`` encoding;
 3. PPO on ``humanoid15_held`` (pelvis held, PD servos) with the GROVE reward's R_V alone, its
    target the goal pose's Pose2CLIP feature (``--goal-pose``), and a control cost (the mean
@@ -72,9 +73,8 @@ class GoalPoseDemo:
     num_envs: int = 64
     """parallel environments"""
     action_cost: float = 1.0
-    """weight of the mean squared action in the reward (at 1 the optimum of R_V - cost over the humanoid's
-    static poses is a forward raise with a lean, not the goal; at 0.2 or less it is the goal, but 800k PPO
-    steps then ended in other forward raises: docs/grove_rl.md, "Learning demo")"""
+    """weight of the mean squared action in the reward: joints R_V barely sees stay near rest (with the
+    kernel teacher the goal outweighs its cost, 2/26 for two shoulders at full reach)"""
     init_log_std: float = -0.5
     """initial log standard deviation of the policy (servo targets: std 0.6 of the range)"""
     min_learning_rate: float = 1e-4
@@ -84,7 +84,10 @@ class GoalPoseDemo:
     seed: int = 0
     """seed of the shards' motions, Pose2CLIP's fit and PPO"""
     threads: int = 1
-    """torch CPU threads"""
+    """torch CPU threads of PPO (its small networks lose on more)"""
+    fit_threads: int = 2
+    """torch CPU threads of the Pose2CLIP fit (the same weights as on one thread, bit for bit; 161 s against
+    271 s here on two)"""
 
 
 def humanoid_motions(sequences: int, frames: int = 50, seed: int = 0, still: float = 0.0) -> list[PoseSequence]:
@@ -136,7 +139,8 @@ def run_goal_pose_demo(out: str | os.PathLike, demo: GoalPoseDemo | None = None,
         motions=humanoid_motions(demo.humanoid_sequences, 50, demo.seed, demo.humanoid_still), teacher=demo.teacher))
     fitted = timed("fit", lambda: fit(shards, out / "pose2clip", FitOptions(
         encoding=demo.encoding, hidden=list(demo.hidden), clusters=100, max_epochs=demo.fit_epochs, batch_size=512,
-        lr=2e-3, seed=demo.seed, progress_bar=progress, threads=demo.threads, eval_poses=1000, overwrite=True)))
+        lr=2e-3, seed=demo.seed, progress_bar=progress, threads=demo.fit_threads, eval_poses=1000, overwrite=True)))
+    torch.set_num_threads(demo.threads)  # the fit set its own
     config = PPOConfig(env="humanoid15_held", reward="semantic", total_steps=demo.total_steps, num_envs=demo.num_envs,
                        num_steps=32, seed=demo.seed, init_log_std=demo.init_log_std, kl_threshold=demo.kl_threshold,
                        min_learning_rate=demo.min_learning_rate, progress_bar=progress)
