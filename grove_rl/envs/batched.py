@@ -21,7 +21,6 @@ import math
 from typing import Any, Callable
 
 import gymnasium
-import mujoco
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -54,6 +53,14 @@ class _Float32Copy:
         if field == "qpos" or field == "qvel":
             return torch.from_numpy(getattr(self, field))
         return torch.from_numpy(np.ascontiguousarray(getattr(self.bodies, field)))
+
+
+def set_box_spaces(env: VectorEnv, obs_dim: int, nu: int) -> None:
+    """Give a vector env of ``env.num_envs`` its float32 spaces: observations unbounded, actions in [-1, 1]."""
+    env.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+    env.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (nu,), np.float32)
+    env.observation_space = gymnasium.vector.utils.batch_space(env.single_observation_space, env.num_envs)
+    env.action_space = gymnasium.vector.utils.batch_space(env.single_action_space, env.num_envs)
 
 
 class BatchedMujocoEnv(VectorEnv):
@@ -109,8 +116,7 @@ class BatchedMujocoEnv(VectorEnv):
         self._sensor_adr = embodiment.sensor_address(self.model)
         self.dt = self.model.opt.timestep * embodiment.frame_skip
         self._ctrl_offset, self._ctrl_scale = embodiment.control_map(self.model)
-        self._init_qpos = self._initial_qpos()
-        self._noisy_qpos = self._joint_qpos_mask()
+        self._init_qpos, self._noisy_qpos = embodiment.reset_pose(self.model)
         self._noise_everywhere = bool(self._noisy_qpos.all())  # no free root: every qpos entry gets noise
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._longest = 0  # an upper bound of _steps (exact after a full reset): no truncation test below max
@@ -118,11 +124,7 @@ class BatchedMujocoEnv(VectorEnv):
         self._episode_return, self._episode_expert = self._episode_sums
         self._rng = np.random.default_rng()
 
-        obs_dim = self.observe().shape[1]
-        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
-        self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.model.nu,), np.float32)
-        self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
-        self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
+        set_box_spaces(self, self.observe().shape[1], self.model.nu)
 
     # ----------------------------------------------------------------- state views
     @property
@@ -163,22 +165,6 @@ class BatchedMujocoEnv(VectorEnv):
         return np.asarray(obs, dtype=np.float32)
 
     # ----------------------------------------------------------------- reset
-    def _initial_qpos(self) -> np.ndarray:
-        if self.embodiment.init_qpos is None:
-            return self.model.qpos0.copy()
-        qpos = np.asarray(self.embodiment.init_qpos, dtype=np.float64)
-        if qpos.shape != (self.model.nq,):
-            raise ValueError(f"{self.embodiment.name}: init_qpos has {qpos.shape[0]} values, model nq is {self.model.nq}")
-        return qpos
-
-    def _joint_qpos_mask(self) -> np.ndarray:
-        """Which qpos entries are hinge or slide joint angles (reset noise leaves the free root alone)."""
-        m = self.model
-        mask = np.zeros(m.nq, dtype=bool)
-        hinge_or_slide = np.isin(m.jnt_type, [int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)])
-        mask[m.jnt_qposadr[hinge_or_slide]] = True  # numpy ints never equal pybind11 enum members: compare ints
-        return mask
-
     def set_state(self, row: int, qpos: np.ndarray, qvel: np.ndarray | None = None) -> None:
         """Put environment ``row`` in configuration ``qpos`` (velocities ``qvel``, default zero).
 

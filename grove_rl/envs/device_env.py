@@ -28,13 +28,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium
-import mujoco
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from grove_rl.envs.batched import RewardFn
+from grove_rl.envs.batched import RewardFn, set_box_spaces
 from grove_rl.envs.body_state import BodyState
 from grove_rl.envs.embodiment import BodyArrays, Embodiment
 from grove_rl.envs.embodiments import TORCH_OBSERVERS
@@ -104,11 +102,7 @@ class DeviceBatchedEnv(VectorEnv):
         #: host sync on CUDA, none on the CPU device, where it is on.
         self.skip_idle_resets = self.device.type == "cpu"
 
-        obs_dim = self.observe().shape[1]
-        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
-        self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (model.nu,), np.float32)
-        self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
-        self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
+        set_box_spaces(self, self.observe().shape[1], model.nu)
 
     # ----------------------------------------------------------------- state views
     @property
@@ -145,17 +139,8 @@ class DeviceBatchedEnv(VectorEnv):
 
     # ----------------------------------------------------------------- reset
     def _reset_distribution(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The reset pose (nq,) and the mask of the qpos entries that get noise (hinges and slides)."""
-        m, e = self.model, self.embodiment
-        if e.init_qpos is None:
-            init = m.qpos0.copy()
-        else:
-            init = np.asarray(e.init_qpos, dtype=np.float64)
-            if init.shape != (m.nq,):
-                raise ValueError(f"{e.name}: init_qpos has {init.shape[0]} values, model nq is {m.nq}")
-        mask = np.zeros(m.nq, dtype=bool)
-        hinge_or_slide = np.isin(m.jnt_type, [int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)])
-        mask[m.jnt_qposadr[hinge_or_slide]] = True
+        """The reset pose (nq,) and the mask of the qpos entries that get noise, on the device."""
+        init, mask = self.embodiment.reset_pose(self.model)
         return (torch.as_tensor(init, dtype=torch.float64, device=self.device),
                 torch.as_tensor(mask, device=self.device))
 

@@ -183,6 +183,20 @@ class Embodiment:
             raise ValueError(f"{self.name}: the model has no body sensor {name!r}; "
                              "build it with build_model()") from None
 
+    def reset_pose(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+        """The reset configuration (nq,) float64 (``init_qpos`` or the model's ``qpos0``) and the mask (nq,) of
+        the qpos entries that get ``reset_qpos_noise``: hinge and slide joints (a free root keeps its pose)."""
+        if self.init_qpos is None:
+            qpos = model.qpos0.copy()
+        else:
+            qpos = np.asarray(self.init_qpos, dtype=np.float64)
+            if qpos.shape != (model.nq,):
+                raise ValueError(f"{self.name}: init_qpos has {qpos.shape[0]} values, model nq is {model.nq}")
+        mask = np.zeros(model.nq, dtype=bool)
+        hinge_or_slide = np.isin(model.jnt_type, [int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)])
+        mask[model.jnt_qposadr[hinge_or_slide]] = True  # numpy ints never equal pybind11 enum members: compare ints
+        return qpos, mask
+
     def control_map(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
         """Offset and scale (each (nu,)) mapping actions in [-1, 1] to actuator controls."""
         low, high = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]

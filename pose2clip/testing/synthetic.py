@@ -67,24 +67,36 @@ def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: n
     pos, rot = forward_kinematics(root_orient, body_pose)
     rel = pos - pos[:, :1]
     if teacher == "kernel":
-        rel = np.concatenate([rel] + [rel + AXIS_POINT_OFFSET * rot[..., axis] for axis in (0, 2)], axis=1)
-        weights = [rng.normal(0, 1 / KERNEL_SCALE, (rel.shape[1] * 3, dim)) for _ in views]
-        phases = [rng.uniform(0, 2 * np.pi, dim) for _ in views]
-    else:
-        w1 = rng.normal(0, 0.4, (73, 128))
-        w2 = rng.normal(0, 1.0 / np.sqrt(128), (128, dim))
-        common = rng.normal(0, 0.25, dim)
-    out = np.empty((len(pos), len(views), dim), np.float32)
-    for v, angle in enumerate(np.radians(views)):
+        points = np.concatenate([rel] + [rel + AXIS_POINT_OFFSET * rot[..., axis] for axis in (0, 2)], axis=1)
+        return _kernel_features(_seen_from(points, views), dim, rng)
+    return _smooth_features(_seen_from(rel, views), np.asarray(height), dim, rng)
+
+
+def _seen_from(points: np.ndarray, views: tuple[float, ...]) -> list[np.ndarray]:
+    """Per view, the points (N, P, 3) turned by its angle (degrees) about y, flattened to (N, 3P)."""
+    seen = []
+    for angle in np.radians(views):
         c, s = np.cos(angle), np.sin(angle)
         turn = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-        points = (rel @ turn.T).reshape(len(pos), -1)
-        if teacher == "kernel":
-            out[:, v] = np.sqrt(2 / dim) * np.cos(points @ weights[v] + phases[v])
-        else:
-            p = np.concatenate([points, np.asarray(height)[:, None]], axis=1)
-            out[:, v] = common + np.tanh(p @ w1) @ w2
-    return out
+        seen.append((points @ turn.T).reshape(len(points), -1))
+    return seen
+
+
+def _smooth_features(seen: list[np.ndarray], height: np.ndarray, dim: int, rng: np.random.Generator) -> np.ndarray:
+    """The smooth teacher's features (N, V, dim) of the joints seen from each view and the pelvis height."""
+    w1 = rng.normal(0, 0.4, (73, 128))
+    w2 = rng.normal(0, 1.0 / np.sqrt(128), (128, dim))
+    common = rng.normal(0, 0.25, dim)
+    return np.stack([common + np.tanh(np.concatenate([p, height[:, None]], axis=1) @ w1) @ w2 for p in seen],
+                    axis=1).astype(np.float32)
+
+
+def _kernel_features(seen: list[np.ndarray], dim: int, rng: np.random.Generator) -> np.ndarray:
+    """The kernel teacher's random Fourier features (N, V, dim) of the body points seen from each view."""
+    weights = [rng.normal(0, 1 / KERNEL_SCALE, (p.shape[1], dim)) for p in seen]
+    phases = [rng.uniform(0, 2 * np.pi, dim) for _ in seen]
+    return np.stack([np.sqrt(2 / dim) * np.cos(p @ w + b) for p, w, b in zip(seen, weights, phases)],
+                    axis=1).astype(np.float32)
 
 
 def tumble(seq: PoseSequence, rng: np.random.Generator) -> PoseSequence:
