@@ -34,11 +34,10 @@ POS_TOL, QUAT_TOL = 1e-4, 1e-4
 VEL_TOL = {"humanoid15_held": 5e-2}
 DEFAULT_VEL_TOL = 1e-3
 #: Control steps for which every world of a random-action rollout keeps every body within 1 cm of the
-#: C backend's (the smallest over 32 worlds, seed 0; medians are in the docs). Cart-pole and ANYmal
-#: (elliptic friction cones) stay close the whole 100 steps; ant and humanoid15 part at their first
-#: frictional ground contacts: MuJoCo Warp orients the pyramidal friction cone's tangent frame
-#: from the contact normal alone, C MuJoCo along the capsule (see the docs).
-HORIZON = {"cartpole": 100, "anymal_c": 100, "ant": 3, "humanoid15": 4, "humanoid15_held": 4}
+#: C backend's (the smallest over 32 worlds, seed 0; medians are in the docs), measured with mujoco-warp
+#: 4.2.0 less a margin. Cart-pole and ANYmal stay close the whole 100 steps (least 100); ant (least 21)
+#: and humanoid15 (least 6, held 5) part later, through the chaos of frictional ground contacts.
+HORIZON = {"cartpole": 100, "anymal_c": 100, "ant": 16, "humanoid15": 5, "humanoid15_held": 4}
 
 
 def _pair(name: str, num_envs: int) -> tuple:
@@ -117,9 +116,10 @@ def test_random_rollouts_stay_close_for_the_stated_horizon(name):
 
 @needs_warp
 @pytest.mark.heavy
-def test_ant_parts_only_through_the_friction_cone_frame():
-    """From states in ground contact, one ant step differs by up to ~1 m/s with the model's pyramidal cones
-    and agrees to 1e-3 once both backends use elliptic cones (whose friction does not depend on the tangent frame)."""
+def test_ant_contacts_match_the_c_backend_with_either_friction_cone():
+    """From states in ground contact, one ant step agrees to 1e-3 m/s with the model's pyramidal cones and with
+    elliptic ones. (mujoco-warp 4.0.0 built the pyramid's tangent frame from the contact normal alone and
+    differed by up to ~1 m/s with pyramidal cones; 4.2.0 orients it as C MuJoCo does: 1.6e-6 measured.)"""
     num_envs, rng = 16, np.random.default_rng(1)
     body = get_embodiment("ant")
     errors = {}
@@ -141,7 +141,7 @@ def test_ant_parts_only_through_the_friction_cone_frame():
         w.step(ctrl)
         errors[cone] = np.abs(_bodies(c, address, 13).lin_vel - _bodies(w, address, 13).lin_vel).max()
         w.close()
-    assert errors[mujoco.mjtCone.mjCONE_PYRAMIDAL] > 0.05 and errors[mujoco.mjtCone.mjCONE_ELLIPTIC] < 1e-3, errors
+    assert errors[mujoco.mjtCone.mjCONE_PYRAMIDAL] < 1e-3 and errors[mujoco.mjtCone.mjCONE_ELLIPTIC] < 1e-3, errors
 
 
 @needs_warp
