@@ -23,9 +23,7 @@ stream and torch's current stream are ordered by GPU-side waits around each of t
 Differences from the C backend: MuJoCo Warp computes in float32 (the C backend in float64);
 its worlds keep the solver's warm start from one control step to the next (``mujoco.rollout``
 cold-starts every ``step``), so states agree to float32 and solver tolerance, not bit for bit.
-With pyramidal friction cones (ant, humanoid15) frictional ground contacts differ more: MuJoCo Warp
-builds a contact's tangent frame from its normal alone, C MuJoCo orients it along a capsule's axis,
-and the pyramid's edges follow the tangents (elliptic cones, as ANYmal's, do not depend on them).
+Frictional ground contacts make the two part soonest (docs/grove_rl.md, "Why contacts part the backends").
 A row whose state becomes non-finite stays so until the env resets it (C MuJoCo resets such a
 row's data itself with a warning). The sensors of rows put by ``set_rows`` are evaluated when
 ``sensordata`` is next read before a step (the env often does not read them: a step evaluates
