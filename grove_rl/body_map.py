@@ -32,7 +32,9 @@ Directions:
 - :func:`body_state_rotations` / :func:`encode_body_state`: a ``BodyState`` (world quaternions
   of the 15 bodies) -> the SMPL local rotations above, the pelvis's heading removed as in
   canonical poses -> any ``amp15_*`` encoding, batched in torch on the state's device; the
-  vector Pose2CLIP reads, with the training data's conventions.
+  vector Pose2CLIP reads, with the training data's conventions; the SMPL-joint encodings
+  (``smpl24_*``, ``grove_*``) through :func:`body_state_smpl_rotations` (each body's rotation
+  shared among its SMPL joints, as below) and :func:`body_state_root_height`.
 - :func:`body_state_to_poses`: a ``BodyState`` -> canonical poses (each body's rotation shared
   among its SMPL joints, :data:`JOINT_SHARES`), for rendering simulated poses as SMPL bodies.
 
@@ -49,11 +51,10 @@ import mujoco
 import numpy as np
 
 from grove_rl.envs.embodiments import HUMANOID15_BODIES, get_embodiment
-from pose2clip.formats.canonical import PoseSequence, canonicalize
+from pose2clip.formats.canonical import PoseSequence, canonicalize, root_height
 from pose2clip.model.encodings import (
     AMP15_PARENT_BODIES,
     AMP15_SMPL_JOINTS,
-    EncodingError,
     PoseMapping,
     encode_rotations,
     get_encoding,
@@ -61,6 +62,7 @@ from pose2clip.model.encodings import (
 )
 from pose2clip.rotations import (
     aim_angle,
+    axis_angle_to_matrix,
     axis_rotation,
     euler_to_matrix,
     matrix_to_axis_angle,
@@ -71,7 +73,7 @@ from pose2clip.rotations import (
     rotation_angle,
     twist_angle,
 )
-from pose2clip.skeleton import NUM_BODY_JOINTS, joint_index
+from pose2clip.skeleton import NUM_BODY_JOINTS, SMPL_JOINT_NAMES, joint_index
 
 if TYPE_CHECKING:
     import torch
@@ -333,18 +335,71 @@ def body_state_rotations(state: "BodyState") -> "torch.Tensor":
     return torch.cat([remove_heading(smpl[:, :1]), smpl[:, 1:]], dim=1)
 
 
-def encode_body_state(state: "BodyState", encoding: str = "amp15_euler") -> "torch.Tensor":
-    """The ``amp15_*`` pose encoding (N, dim) float32 of simulated humanoid15 poses, on the state's device.
+@lru_cache(maxsize=8)
+def _share_table(device: "torch.device", dtype: "torch.dtype") -> "torch.Tensor":
+    """(24, 15): the share of each humanoid15 body's rotation vector that each SMPL joint gets (:data:`JOINT_SHARES`)."""
+    import torch
 
-    Equal to :func:`pose2clip.model.encodings.encode_poses_torch` of the same poses as canonical
-    SMPL poses: same bodies, joint map, frames, heading removal and Euler order.
+    table = np.zeros((len(SMPL_JOINT_NAMES), len(HUMANOID15_BODIES)))
+    for b, body in enumerate(HUMANOID15_BODIES):
+        names = AMP15_SMPL_JOINTS[body]
+        for name, share in zip(names, JOINT_SHARES.get(body, (1.0,) * len(names))):
+            if joint_index(name) <= NUM_BODY_JOINTS:
+                table[joint_index(name), b] = share
+    with torch.inference_mode(False):  # a cached tensor must stay usable outside inference mode
+        return torch.as_tensor(table, dtype=dtype, device=device)
+
+
+def body_state_smpl_rotations(state: "BodyState") -> "torch.Tensor":
+    """SMPL local rotations (N, 24, 3, 3), float64, of simulated humanoid15 poses (torch, on the state's device).
+
+    Each body's rotation (:func:`body_state_rotations`) shared among its SMPL joints by
+    :data:`JOINT_SHARES`, the joints no body drives at rest: the rotations of
+    :func:`body_state_to_poses`'s canonical poses, without leaving the device.
+    """
+    import torch
+
+    rotvec = matrix_to_axis_angle(body_state_rotations(state))
+    table = _share_table(rotvec.device, rotvec.dtype)
+    return axis_angle_to_matrix(torch.einsum("jb,nbk->njk", table, rotvec))
+
+
+@lru_cache(maxsize=1)
+def _height_scale() -> float:
+    """SMPL's standing pelvis height over humanoid15's (metres per metre): simulated pelvis heights in SMPL's scale."""
+    zeros = np.zeros((1, 3))
+    rest = canonicalize(PoseSequence(zeros, np.zeros((1, NUM_BODY_JOINTS, 3)), zeros, source="rest", sequence="rest",
+                                     fps=30.0), up="y")
+    standing = canonical_to_qpos(rest).qpos[0, 2]
+    return float(root_height(rest.transl)[0] / standing)
+
+
+def body_state_root_height(state: "BodyState") -> "torch.Tensor":
+    """Pelvis heights (N,) float64 of simulated poses in SMPL's scale: the pelvis's z times :func:`_height_scale`.
+
+    The ``*_height`` encodings' last value; the floor is at z = 0. (An approximation: the
+    canonical pose of the state would put the SMPL body's lowest point on the ground instead.)
+    """
+    import torch
+
+    return state.pos[:, 0, 2].to(torch.float64) * _height_scale()
+
+
+def encode_body_state(state: "BodyState", encoding: str = "amp15_euler") -> "torch.Tensor":
+    """The pose encoding (N, dim) float32 of simulated humanoid15 poses, on the state's device.
+
+    ``amp15_*``: equal to :func:`pose2clip.model.encodings.encode_poses_torch` of the same poses
+    as canonical SMPL poses (same bodies, joint map, frames, heading removal and Euler order).
+    The SMPL-joint encodings (``smpl24_*``, ``grove_*``) read :func:`body_state_smpl_rotations`
+    (each body's rotation shared among its joints) and, with height, :func:`body_state_root_height`.
     """
     import torch
 
     spec = get_encoding(encoding)
-    if spec.bodies != "amp15":
-        raise EncodingError(f"encoding {encoding!r}: humanoid15 states give the amp15_* encodings only")
-    return encode_rotations(body_state_rotations(state), encoding).to(torch.float32)
+    if spec.bodies == "amp15":
+        return encode_rotations(body_state_rotations(state), encoding).to(torch.float32)
+    height = body_state_root_height(state) if spec.uses_height else None
+    return encode_rotations(body_state_smpl_rotations(state), encoding, height).to(torch.float32)
 
 
 def rotations_to_pose(rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -397,6 +452,7 @@ def body_state_to_poses(state: "BodyState", sequence: str = "humanoid15", fps: f
 
 __all__ = [
     "HUMANOID15_BODIES", "HUMANOID15_PARENTS", "SMPL_TO_MUJOCO", "REST_TURN_DEG", "JOINT_SHARES", "Hinge",
-    "HumanoidPose", "body_frames", "body_state_rotations", "body_state_to_poses", "canonical_to_qpos",
+    "HumanoidPose", "body_frames", "body_state_root_height", "body_state_rotations", "body_state_smpl_rotations",
+    "body_state_to_poses", "canonical_to_qpos",
     "encode_body_state", "hinge_angles_to_poses", "hinges", "humanoid15_model", "mujoco_local_rotations", "rotations_to_pose",
 ]

@@ -17,7 +17,7 @@ from pose2clip.cli_app import Command, run_app
 COMMAND_MODULES: tuple[str, ...] = (
     "pose2clip.dataset.cli",  # data scan, data build
     "pose2clip.render.cli",  # render, shards verify
-    "pose2clip.model.cli",  # cluster, fit
+    "pose2clip.model.cli",  # cluster, fit, import-reference
     "pose2clip.demo",  # demo
     "pose2clip.eval.rate",  # rate
     "pose2clip.eval.cli",  # eval

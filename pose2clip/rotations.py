@@ -116,10 +116,39 @@ def axis_angle_to_matrix(rotvec: Array) -> Array:
     return torch.cos(angle) * eye + sin_ratio * skew + cos_ratio * outer
 
 
-def matrix_to_axis_angle(matrix: np.ndarray) -> np.ndarray:
-    """Axis-angle vectors (..., 3) of rotation matrices (..., 3, 3), angle in [0, pi] (numpy, scipy)."""
-    matrix = np.asarray(matrix, np.float64)
-    return Rotation.from_matrix(matrix.reshape(-1, 3, 3)).as_rotvec().reshape(matrix.shape[:-1])
+def matrix_to_axis_angle(matrix: Array) -> Array:
+    """Axis-angle vectors (..., 3) of rotation matrices (..., 3, 3), angle in [0, pi].
+
+    numpy: scipy's ``as_rotvec``. torch (any device, batched): the unit quaternion by
+    Shepperd's method (computed from the largest of its four components, so precise for every
+    rotation), w made non-negative, then ``2 atan2(|v|, w) v / |v|`` (``2 v / w`` as |v| -> 0).
+    """
+    xp = _namespace(matrix)
+    if xp is np:
+        matrix = np.asarray(matrix, np.float64)
+        return Rotation.from_matrix(matrix.reshape(-1, 3, 3)).as_rotvec().reshape(matrix.shape[:-1])
+    torch = xp
+    m = matrix
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    size = torch.sqrt(torch.clamp(torch.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22,
+                                               1 - m00 - m11 + m22], -1), min=0.0))
+    d21, d02, d10 = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
+    s10, s02, s21 = m[..., 1, 0] + m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] + m[..., 1, 2]
+    candidates = torch.stack([  # 4 * q * q_k for each choice of k: rows (w, x, y, z) * 4 q_k
+        torch.stack([size[..., 0] ** 2, d21, d02, d10], -1),
+        torch.stack([d21, size[..., 1] ** 2, s10, s02], -1),
+        torch.stack([d02, s10, size[..., 2] ** 2, s21], -1),
+        torch.stack([d10, s02, s21, size[..., 3] ** 2], -1),
+    ], -2)
+    best = size.argmax(-1, keepdim=True)
+    quat = torch.take_along_dim(candidates, best[..., None], -2)[..., 0, :]
+    quat = quat / (2 * torch.take_along_dim(size, best, -1).clamp(min=1e-12))
+    quat = torch.where(quat[..., :1] < 0, -quat, quat)
+    w, v = quat[..., :1], quat[..., 1:]
+    norm = torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+    small = norm < 1e-12
+    scale = torch.where(small, 2 / w.clamp(min=1e-12), 2 * torch.atan2(norm, w) / torch.where(small, 1.0, norm))
+    return scale * v
 
 
 def quat_to_matrix(quat: Array) -> Array:

@@ -2,15 +2,12 @@
 
 Two ways to compute it, both batched over the N parallel environments, both ``RewardFn``s:
 
-- :class:`Pose2ClipReward` (GROVE's): humanoid15 state -> the checkpoint's ``amp15_*`` encoding
-  through the body map (:func:`grove_rl.body_map.encode_body_state`: heading removed, the
-  training data's joint map and Euler order) -> Pose2CLIP -> cosine with a target feature, in
-  torch on the model's device (the policy's), no rendering. Checkpoints trained on the
-  ``smpl24_*`` encodings are refused with a clear error: they read SMPL joints the humanoid does
-  not have (toes, collars, hands) and a root height above ground, which a simulated state gives
-  only after a round trip through canonical poses (:func:`grove_rl.body_map.body_state_to_poses`,
-  about 40x the cost of the encoding, on the CPU); train an ``amp15_euler`` checkpoint for
-  grove_rl instead (``pose2clip fit --encoding amp15_euler``).
+- :class:`Pose2ClipReward` (GROVE's): humanoid15 state -> the checkpoint's encoding through the
+  body map (:func:`grove_rl.body_map.encode_body_state`: heading removed, the training data's
+  joint map and Euler order; for the SMPL-joint encodings, ``smpl24_*`` and the GROVE authors'
+  ``grove_*``, each body's rotation shared among its SMPL joints and the pelvis height scaled
+  to SMPL's) -> Pose2CLIP -> cosine with a target feature, in torch on the model's device (the
+  policy's), no rendering.
 - :class:`RenderClipReward` (VLM-RM's and AnySkill's way, the baseline): every environment's
   state rendered by MuJoCo from the evaluation's five simulator views
   (:class:`pose2clip.render.mujoco_backend.MujocoSceneViews`, the camera following the first
@@ -91,7 +88,7 @@ class Pose2ClipReward:
     """R_V = cos(target, Pose2CLIP(encoding of the humanoid15 state)), batched, on the model's device.
 
     Args:
-        model: a Pose2CLIP checkpoint trained on an ``amp15_*`` encoding (moved to ``device``).
+        model: a Pose2CLIP checkpoint, any encoding (moved to ``device``).
         target: the target feature (D,), normalised here.
         label: what the target is, for logs (``'text: "raise both arms"'``, ``"pose: key/arms_raised"``).
         device: where the encoding and the MLP run (default: the model's device).
@@ -99,12 +96,7 @@ class Pose2ClipReward:
 
     def __init__(self, model: Pose2CLIP, target: torch.Tensor, label: str = "",
                  device: str | torch.device | None = None) -> None:
-        encoding = get_encoding(model.config.encoding)
-        if encoding.bodies != "amp15":
-            raise ValueError(
-                f"Pose2CLIP checkpoint: encoding {encoding.name!r} reads the 24 SMPL joints and the root height, "
-                "which humanoid15 does not have; the semantic reward needs a checkpoint trained on an amp15 "
-                "encoding (pose2clip fit --encoding amp15_euler)")
+        get_encoding(model.config.encoding)  # an unknown encoding fails here, before anything is built
         self.device = torch.device(device) if device is not None else model.input_mean.device
         self.model = model.to(self.device).eval()
         target = torch.as_tensor(target, dtype=torch.float32, device=self.device).reshape(-1)

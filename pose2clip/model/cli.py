@@ -1,4 +1,4 @@
-"""`pose2clip cluster` and `pose2clip fit`: flags from ``ClusterOptions`` / ``FitOptions``."""
+"""`pose2clip cluster`, `pose2clip fit` (flags from ``ClusterOptions`` / ``FitOptions``) and `pose2clip import-reference`."""
 
 from __future__ import annotations
 
@@ -36,6 +36,26 @@ class FitArgs:
     options: Annotated[FitOptions, arg(name="")] = field(default_factory=FitOptions)
 
 
+@dataclass
+class ImportReferenceArgs:
+    """Convert a GROVE authors' Pose2CLIP .pth (a pickled module) into a checkpoint, running none of its code."""
+
+    file: Annotated[Positional[Path], arg(metavar="FILE")]
+    """the authors' file (pose2clip.pth, blender_model.pth, calm.pth, hybrid.pth; docs/model.md)"""
+    out: Annotated[Path, arg(aliases=("-o",))]
+    """checkpoint directory to write (config.json, model.safetensors, README.md)"""
+    encoding: str | None = None
+    """the input encoding to record (None: by the input width, 45 grove_calm15_euler, 73 grove_smpl24_euler_height)"""
+    clip_model: str = "ViT-B-32"
+    """the open_clip model the features were distilled from (the text tower's; the released files': ViT-B-32)"""
+    clip_pretrained: str = "laion2b_s34b_b79k"
+    """its weights: an open_clip tag or a local file (the released files': laion2b_s34b_b79k)"""
+    clip_random_seed: int | None = None
+    """the seed of random CLIP weights (--clip-pretrained random; smoke tests only)"""
+    force: bool = False
+    """replace a checkpoint already in OUT"""
+
+
 def run_cluster(args: ClusterArgs) -> int:
     """Cluster the shards and print where the files went and the inertia."""
     from pose2clip.model.shard_clusters import ensure_clusters
@@ -63,6 +83,19 @@ def run_fit(args: FitArgs) -> int:
     return 0
 
 
+def run_import_reference(args: ImportReferenceArgs) -> int:
+    """Convert, load back, and print what was written."""
+    from pose2clip.model.reference import import_reference
+
+    clip = (args.clip_model, args.clip_pretrained, args.clip_random_seed)
+    out, config = import_reference(args.file, args.out, args.encoding, clip, args.force)
+    widths = " -> ".join(str(w) for w in [config.input_dim, *config.hidden, config.output_dim])
+    print(f"wrote {out}: {widths}, ReLU, raw inputs; encoding {config.encoding}")
+    print(f"source: {config.source.get('release', config.source['file'])} (sha256 {config.source['sha256'][:12]}, "
+          f"saved on {config.source['saved_on'] or 'no storage'})")
+    return 0
+
+
 def format_comparison(summary: dict) -> str:
     """A small table of the best epoch's figures next to the two trivial predictors."""
     best = summary["best"]
@@ -78,4 +111,5 @@ def format_comparison(summary: dict) -> str:
 COMMANDS = (
     Command("cluster", ClusterArgs, run_cluster),
     Command("fit", FitArgs, run_fit),
+    Command("import-reference", ImportReferenceArgs, run_import_reference),
 )

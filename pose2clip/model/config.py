@@ -15,7 +15,7 @@ __all__ = ["ACTIVATIONS", "CONFIG_SCHEMA", "CheckpointError", "Pose2CLIPConfig"]
 
 CONFIG_SCHEMA = "pose2clip.model/1"
 #: Fields a config.json may leave out (every other one is written by ``fit`` and required).
-OPTIONAL_FIELDS = frozenset({"clip_random_seed"})
+OPTIONAL_FIELDS = frozenset({"clip_random_seed", "source"})
 ACTIVATIONS = ("gelu", "relu")
 
 
@@ -34,6 +34,9 @@ class Pose2CLIPConfig:
             whose image features were distilled (copied from the shards' attributes);
             ``clip_random_seed`` the seed of random CLIP weights (smoke runs only).
         target: what was regressed: "features_mean" (mean over views) or "features" (views).
+        source: where the weights came from when they were not fitted here (``pose2clip
+            import-reference``: file name, SHA-256, format, saved-on devices, converter); None for
+            a fit, and then not written.
     """
 
     encoding: str = "smpl24_euler_height"
@@ -47,6 +50,7 @@ class Pose2CLIPConfig:
     clip_random_seed: int | None = None
     target: str = "features_mean"
     schema: str = CONFIG_SCHEMA
+    source: dict[str, str] | None = None
 
     @property
     def input_dim(self) -> int:
@@ -81,10 +85,16 @@ class Pose2CLIPConfig:
                 fail(name, "finite numbers", [v for v in value if not (_is_number(v) and math.isfinite(v))][:3])
         if self.input_std is not None and any(s <= 0 for s in self.input_std):
             fail("input_std", "positive values", [s for s in self.input_std if s <= 0][:3])
+        if self.source is not None and not (isinstance(self.source, dict) and all(
+                isinstance(k, str) and isinstance(v, str) for k, v in self.source.items())):
+            fail("source", "a JSON object of strings (the provenance)", self.source)
 
     def to_json(self) -> str:
-        """The configuration as JSON text."""
-        return json.dumps(asdict(self), indent=1)
+        """The configuration as JSON text (``source`` only when set, so fitted checkpoints keep their bytes)."""
+        data = asdict(self)
+        if data["source"] is None:
+            del data["source"]
+        return json.dumps(data, indent=1)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Pose2CLIPConfig":

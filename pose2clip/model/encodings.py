@@ -51,6 +51,18 @@ SMPL rest pose).
     vector; :func:`encode_rotations` turns such rotation matrices (torch) into the encoding, and
     :mod:`grove_rl.body_map` does it for grove_rl's humanoid15 (both directions).
 
+``grove_calm15_euler`` (45-D) and ``grove_smpl24_euler_height`` (73-D): the GROVE authors' released models
+    The inputs the authors' released models were trained with (docs/model.md, "The authors'
+    released models", has the evidence and how sure it is): scipy ``as_euler("xyz")`` of SMPL
+    local rotations with the root rotation in a Z-up world as AMASS stores it
+    (``Rx(+90 deg) @ root``, :data:`Y_UP_TO_Z_UP`: the canonical body, facing +z in y-up, then
+    faces -y, its up +z). ``grove_smpl24_euler_height``: the 24 SMPL joints in SMPL order, then
+    the root height (as ``smpl24_euler_height``'s). ``grove_calm15_euler``: the 15 joints
+    :data:`CALM15_SMPL_JOINTS` in that order (the CALM humanoid's bodies; foot and hand joints,
+    not ankle and wrist; spine1 alone for the torso). Joints 22/23 are identity here as in
+    ``smpl24_euler_height`` (the authors' data held the first two MANO joints of the left hand
+    there).
+
 Everything is computed in torch, batched, on any device with float64 (the rotation
 conversions are :mod:`pose2clip.rotations`'):
 :func:`encode_poses_torch` (canonical poses as numpy arrays or torch tensors -> a float32
@@ -111,6 +123,13 @@ AMP15_SMPL_JOINTS: dict[str, tuple[str, ...]] = {
     "left_foot": ("left_ankle", "left_foot"),
 }
 
+#: The SMPL joints of the GROVE authors' 45-input model, in its input order (pelvis, left hip, knee, foot, right
+#: hip, knee, foot, spine1, head, left shoulder, elbow, hand, right shoulder, elbow, hand).
+CALM15_SMPL_JOINTS: tuple[int, ...] = (0, 1, 4, 10, 2, 5, 11, 3, 15, 16, 18, 22, 17, 19, 23)
+
+#: Canonical y-up world -> the Z-up world AMASS stores (the inverse of the AMASS reader's ``Rx(-90 deg)``).
+Y_UP_TO_Z_UP: tuple[tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
+
 #: Pose fields a mapping may hold as numpy arrays or torch tensors (any device).
 PoseMapping = Mapping[str, Any]
 
@@ -130,10 +149,12 @@ class PoseEncoding:
     rotation: str  # "euler" or "rot6d"
     uses_height: bool
     description: str
+    joints: tuple[int, ...] | None = None  # the SMPL joints written, in order (None: all of ``bodies``)
+    root_frame: str = "canonical"  # the root rotation's world: "canonical" (y-up) or "zup" (AMASS's Z-up)
 
     @property
     def num_rotations(self) -> int:
-        """Rotations per pose: 24 or 15."""
+        """Rotations per pose the encoding is computed from: 24 (SMPL joints) or 15 (humanoid bodies)."""
         return 24 if self.bodies == "smpl24" else len(AMP15_BODY_NAMES)
 
 
@@ -145,6 +166,12 @@ ENCODINGS: dict[str, PoseEncoding] = {
         PoseEncoding("smpl24_rot6d_height", 145, "smpl24", "rot6d", True, "24 SMPL joints x 6-D rotation + root height"),
         PoseEncoding("amp15_euler", 45, "amp15", "euler", False, "15 humanoid bodies x Euler 'xyz'"),
         PoseEncoding("amp15_rot6d", 90, "amp15", "rot6d", False, "15 humanoid bodies x 6-D rotation"),
+        PoseEncoding("grove_calm15_euler", 45, "smpl24", "euler", False,
+                     "GROVE release: 15 SMPL joints (CALM order) x Euler 'xyz', root in AMASS's Z-up world",
+                     CALM15_SMPL_JOINTS, "zup"),
+        PoseEncoding("grove_smpl24_euler_height", 73, "smpl24", "euler", True,
+                     "GROVE release: 24 SMPL joints x Euler 'xyz' + root height, root in AMASS's Z-up world",
+                     None, "zup"),
     )
 }
 
@@ -237,6 +264,11 @@ def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "tor
     joints = spec.num_rotations
     if rotations.ndim != 4 or rotations.shape[1:] != (joints, 3, 3):
         raise EncodingError(f"rotations: expected shape (N, {joints}, 3, 3) for {encoding!r}, found {tuple(rotations.shape)}")
+    if spec.root_frame == "zup":
+        to_zup = torch.tensor(Y_UP_TO_Z_UP, dtype=rotations.dtype, device=rotations.device)
+        rotations = torch.cat([to_zup @ rotations[:, :1], rotations[:, 1:]], dim=1)
+    if spec.joints is not None:
+        rotations = rotations[:, list(spec.joints)]
     if spec.rotation == "rot6d":
         values = matrix_to_rot6d(rotations)
     else:

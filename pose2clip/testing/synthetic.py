@@ -21,6 +21,11 @@ Two teachers (:data:`TEACHERS`):
   by 90 degrees would match the other pose's front view: an arm raised forward would look
   like one raised sideways). It is the teacher a pose imitation check needs: the reward's
   optimum among reachable poses is the goal.
+- a Pose2CLIP checkpoint directory (:func:`checkpoint_features`): each view's feature is the
+  checkpoint's raw prediction for the pose turned by the view's angle about the vertical axis.
+  With a checkpoint distilled from real CLIP features (e.g. the GROVE authors' models converted
+  by ``pose2clip import-reference``) the shards carry real CLIP geometry, and their attributes
+  name that checkpoint's CLIP model, so a fit on them gets its text tower.
 
 Shards follow pose2clip.formats.shards exactly.
 """
@@ -62,7 +67,9 @@ def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: n
     [0, 2 pi), drawn for each view, ``s`` :data:`KERNEL_SCALE` (the pelvis height unused).
     """
     if teacher not in TEACHERS:
-        raise ValueError(f"teacher: expected one of {TEACHERS}, found {teacher!r}")
+        if is_checkpoint_teacher(teacher):
+            return checkpoint_features(root_orient, body_pose, height, teacher, views)
+        raise ValueError(f"teacher: expected one of {TEACHERS} or a Pose2CLIP checkpoint directory, found {teacher!r}")
     rng = np.random.default_rng(seed)
     pos, rot = forward_kinematics(root_orient, body_pose)
     rel = pos - pos[:, :1]
@@ -70,6 +77,34 @@ def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: n
         points = np.concatenate([rel] + [rel + AXIS_POINT_OFFSET * rot[..., axis] for axis in (0, 2)], axis=1)
         return _kernel_features(_seen_from(points, views), dim, rng)
     return _smooth_features(_seen_from(rel, views), np.asarray(height), dim, rng)
+
+
+def is_checkpoint_teacher(teacher: str) -> bool:
+    """Whether ``teacher`` names a checkpoint directory (one with config.json) rather than a synthetic teacher."""
+    return teacher not in TEACHERS and (Path(teacher) / "config.json").is_file()
+
+
+def checkpoint_features(root_orient: np.ndarray, body_pose: np.ndarray, height: np.ndarray, checkpoint: str | os.PathLike,
+                        views: tuple[float, ...] = VIEW_YAWS_DEG) -> np.ndarray:
+    """Features (N, V, D) float32: the checkpoint's raw predictions of each pose turned by each view's angle about y.
+
+    The poses are canonical (y-up); ``height`` is their pelvis height. The model runs in its own
+    encoding (``Pose2CLIP.prepare``), on the CPU, in batches.
+    """
+    import torch
+
+    from pose2clip.model.network import Pose2CLIP
+
+    model = Pose2CLIP.from_pretrained(checkpoint)
+    root = Rotation.from_rotvec(np.asarray(root_orient, np.float64))
+    out = []
+    with torch.no_grad():
+        for angle in views:
+            turned = (Rotation.from_euler("y", angle, degrees=True) * root).as_rotvec()
+            poses = {"root_orient": turned, "body_pose": body_pose, "root_height": np.asarray(height, np.float64)}
+            x = model.prepare(poses)
+            out.append(torch.cat([model(x[i:i + 4096]) for i in range(0, len(x), 4096)]).numpy())
+    return np.stack(out, axis=1).astype(np.float32)
 
 
 def _seen_from(points: np.ndarray, views: tuple[float, ...]) -> list[np.ndarray]:
@@ -117,7 +152,7 @@ def write_synthetic_shards(directory: str | os.PathLike, sequences: int = 40, fr
     Every ``val_every``-th sequence is in the 'val' split (so validation is by sequence).
     ``tumbling`` tips each sequence over (see ``tumble``). ``motions``: canonical sequences
     to add after the random ones (e.g. the poses a simulated body reaches; same features, same
-    split rule). ``teacher``: :data:`TEACHERS`. ``attrs`` are added to each shard's attributes
+    split rule). ``teacher``: :data:`TEACHERS` or a Pose2CLIP checkpoint directory. ``attrs`` are added to each shard's attributes
     (default ``clip_model`` "synthetic-<teacher>", ``clip_pretrained`` "seed-<seed>").
     """
     directory = Path(directory)
@@ -143,7 +178,14 @@ def write_synthetic_shards(directory: str | os.PathLike, sequences: int = 40, fr
     rows["pose_row"] = np.arange(len(rows["frame"]), dtype=np.int64)
     features = synthetic_features(rows["root_orient"], rows["body_pose"], rows["root_height"], dim, seed,
                                   teacher=teacher)
-    shard_attrs = {"clip_model": f"synthetic-{teacher}", "clip_pretrained": f"seed-{seed}"} | (attrs or {})
+    shard_attrs = {"clip_model": f"synthetic-{teacher}", "clip_pretrained": f"seed-{seed}"}
+    if is_checkpoint_teacher(teacher):
+        from pose2clip.model.config import Pose2CLIPConfig
+
+        config = Pose2CLIPConfig.load(Path(teacher) / "config.json")
+        shard_attrs = {"clip_model": config.clip_model, "clip_pretrained": config.clip_pretrained,
+                       "teacher": str(teacher)}
+    shard_attrs |= attrs or {}
     entries = []
     for index, start in enumerate(range(0, len(features), shard_rows)):
         part = slice(start, start + shard_rows)
