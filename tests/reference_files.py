@@ -65,7 +65,7 @@ for spec in json.load(open(sys.argv[1])):
         torch.load(spec["path"], weights_only=False)
         assert os.path.exists(spec["marker"]), "the payload did not run under torch.load"
         os.remove(spec["marker"])
-    else:
+    elif not spec.get("bad_width"):
         x = torch.randn(64, spec["input"])
         with torch.no_grad():
             y = model(x)
@@ -79,7 +79,8 @@ def write_reference_files(directory: Path, specs: list[dict]) -> None:
     script.write_text(WRITER)
     spec_file = directory / "specs.json"
     spec_file.write_text(json.dumps(specs))
-    subprocess.run([sys.executable, str(script), str(spec_file)], check=True, capture_output=True, timeout=120)
+    done = subprocess.run([sys.executable, str(script), str(spec_file)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
 
 
 def rewrite_zip(path: Path, out: Path, change=None, extra: dict[str, bytes] | None = None) -> Path:

@@ -35,7 +35,8 @@ def poses():
 
 
 @pytest.mark.parametrize("name,dim", [("smpl24_euler_height", 73), ("amp15_euler", 45),
-                                      ("smpl24_rot6d_height", 145), ("amp15_rot6d", 90)])
+                                      ("smpl24_rot6d_height", 145), ("amp15_rot6d", 90),
+                                      ("grove_calm15_euler", 45), ("grove_smpl24_euler_height", 73)])
 def test_widths(poses, name, dim):
     x = encode_poses(poses, name)
     assert x.shape == (32, dim) and x.dtype == np.float32 and ENCODINGS[name].dim == dim
@@ -144,7 +145,14 @@ def scipy_reference(poses: dict, name: str) -> np.ndarray:
     """The encoding computed independently with scipy (axis-angle -> matrices -> amp15 products ->
     ``as_euler("xyz")`` or the first two columns), float64."""
     spec = ENCODINGS[name]
-    local = local_rotations(np.asarray(poses["root_orient"], np.float64), np.asarray(poses["body_pose"], np.float64))
+    root = np.asarray(poses["root_orient"], np.float64)
+    if name.startswith("grove_"):  # the GROVE authors' data: the root as AMASS stores it, in a Z-up world
+        root = (Rotation.from_euler("x", 90, degrees=True) * Rotation.from_rotvec(root.reshape(-1, 3))).as_rotvec()
+    local = local_rotations(root, np.asarray(poses["body_pose"], np.float64))
+    if name == "grove_calm15_euler":  # their train_calm.py's calm_joints_order, by SMPL name
+        names = ("pelvis", "left_hip", "left_knee", "left_foot", "right_hip", "right_knee", "right_foot", "spine1",
+                 "head", "left_shoulder", "left_elbow", "left_hand", "right_shoulder", "right_elbow", "right_hand")
+        local = local[:, [SMPL_JOINT_NAMES.index(j) for j in names]]
     if spec.bodies == "amp15":
         local = np.stack([reduce(np.matmul, [local[:, joint_index(j)] for j in AMP15_SMPL_JOINTS[body]])
                           for body in AMP15_BODY_NAMES], axis=1)
@@ -229,3 +237,21 @@ def test_torch_path_on_cuda_matches_cpu(poses):
         assert got.device.type == "cuda"
         assert_encoding_close(got.cpu().numpy(), encode_poses(poses, name), name)
         assert encode_poses_torch(poses, name, "cuda").device.type == "cuda"
+
+
+def test_grove_encodings_are_the_authors_scipy_computation_written_out(poses):
+    """Their adjust_height.py: ``from_rotvec(pose_aa).as_euler('xyz')`` of 24 joints + the height; the root
+    in AMASS's Z-up world (the canonical body then faces -y); train_calm.py's CALM joints for 45 inputs."""
+    n = len(poses)
+    to_zup = Rotation.from_matrix([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
+    assert np.allclose(to_zup.apply([[0, 1, 0], [0, 0, 1]]), [[0, 0, 1], [0, -1, 0]])  # up -> +z, forward -> -y
+    zup = to_zup * Rotation.from_rotvec(poses.root_orient)
+    pose_aa = np.concatenate([zup.as_rotvec()[:, None], poses.body_pose, np.zeros((n, 2, 3))], axis=1)
+    euler = Rotation.from_rotvec(pose_aa.reshape(-1, 3)).as_euler("xyz").reshape(n, 72)
+    full = np.concatenate([euler, root_height(poses.transl)[:, None]], axis=1)
+    assert_encoding_close(encode_poses(poses, "grove_smpl24_euler_height"), full, "grove_smpl24_euler_height")
+    calm = np.concatenate([euler[:, 3 * j:3 * j + 3] for j in (0, 1, 4, 10, 2, 5, 11, 3, 15, 16, 18, 22, 17, 19, 23)], 1)
+    assert_encoding_close(encode_poses(poses, "grove_calm15_euler"), calm, "grove_calm15_euler")
+    # the root differs from the y-up encoding's, the other joints do not
+    y_up = encode_poses(poses, "smpl24_euler_height")
+    assert np.abs(y_up[:, :3] - full[:, :3]).max() > 0.5 and np.allclose(y_up[:, 3:], full[:, 3:], atol=1e-5)
