@@ -255,3 +255,20 @@ def test_grove_encodings_are_the_authors_scipy_computation_written_out(poses):
     # the root differs from the y-up encoding's, the other joints do not
     y_up = encode_poses(poses, "smpl24_euler_height")
     assert np.abs(y_up[:, :3] - full[:, :3]).max() > 0.5 and np.allclose(y_up[:, 3:], full[:, 3:], atol=1e-5)
+
+
+def test_grove_encodings_write_gimbal_lock_as_scipy_does():
+    """An elbow bent exactly 90 degrees about y is at Euler 'xyz''s gimbal lock: scipy writes (turn, 90, 0);
+    the released models saw that (the other split, (pi, 90, pi), moved pose2clip.pth's output by 0.1)."""
+    rng = np.random.default_rng(5)
+    n = 8
+    euler = rng.uniform(-np.pi, np.pi, (n, 21, 3))
+    euler[:, :, 1] = rng.choice([-1.0, 1.0], (n, 21)) * np.pi / 2
+    body = Rotation.from_euler("xyz", euler.reshape(-1, 3)).as_rotvec().reshape(n, 21, 3)
+    body[0, 18] = [0.0, np.pi / 2, 0.0]  # the eval set's exactly bent elbow
+    poses = {"root_orient": rng.normal(0, 1, (n, 3)), "body_pose": body, "root_height": np.ones(n)}
+    with pytest.warns(UserWarning, match="Gimbal lock"):
+        expected = Rotation.from_rotvec(body.reshape(-1, 3)).as_euler("xyz").reshape(n, 63)
+    got = encode_poses(poses, "grove_smpl24_euler_height")[:, 3:66]
+    assert np.abs(got - expected).max() < 1e-5 and np.allclose(got[0, 54:57], [0, np.pi / 2, 0], atol=1e-6)
+    assert np.allclose(expected[:, 2::3], 0)  # scipy's last angle at the lock

@@ -61,7 +61,7 @@ SMPL rest pose).
     :data:`CALM15_SMPL_JOINTS` in that order (the CALM humanoid's bodies; foot and hand joints,
     not ankle and wrist; spine1 alone for the torso). Joints 22/23 are identity here as in
     ``smpl24_euler_height`` (the authors' data held the first two MANO joints of the left hand
-    there).
+    there). At gimbal lock the Euler angles are scipy's (:func:`scipy_gimbal_lock`).
 
 Everything is computed in torch, batched, on any device with float64 (the rotation
 conversions are :mod:`pose2clip.rotations`'):
@@ -151,6 +151,7 @@ class PoseEncoding:
     description: str
     joints: tuple[int, ...] | None = None  # the SMPL joints written, in order (None: all of ``bodies``)
     root_frame: str = "canonical"  # the root rotation's world: "canonical" (y-up) or "zup" (AMASS's Z-up)
+    scipy_lock: bool = False  # at gimbal lock, write Euler angles as scipy does (:func:`scipy_gimbal_lock`)
 
     @property
     def num_rotations(self) -> int:
@@ -168,10 +169,10 @@ ENCODINGS: dict[str, PoseEncoding] = {
         PoseEncoding("amp15_rot6d", 90, "amp15", "rot6d", False, "15 humanoid bodies x 6-D rotation"),
         PoseEncoding("grove_calm15_euler", 45, "smpl24", "euler", False,
                      "GROVE release: 15 SMPL joints (CALM order) x Euler 'xyz', root in AMASS's Z-up world",
-                     CALM15_SMPL_JOINTS, "zup"),
+                     CALM15_SMPL_JOINTS, "zup", True),
         PoseEncoding("grove_smpl24_euler_height", 73, "smpl24", "euler", True,
                      "GROVE release: 24 SMPL joints x Euler 'xyz' + root height, root in AMASS's Z-up world",
-                     None, "zup"),
+                     None, "zup", True),
     )
 }
 
@@ -244,6 +245,27 @@ def unwrap_near_minus_pi(angles: "torch.Tensor") -> "torch.Tensor":
     return torch.where(angles < -math.pi + EULER_WRAP_TOL, angles + 2 * math.pi, angles)
 
 
+#: scipy's gimbal lock: the middle Euler angle within this many radians of +-pi/2 (measured on scipy 1.17).
+SCIPY_LOCK_TOL = 1e-7
+
+
+def scipy_gimbal_lock(rotations: "torch.Tensor", angles: "torch.Tensor") -> "torch.Tensor":
+    """Euler ``"xyz"`` angles (..., 3) of ``rotations`` (..., 3, 3) with scipy's choice at gimbal lock.
+
+    Where the middle angle is within :data:`SCIPY_LOCK_TOL` of +-pi/2 only the outer angles'
+    difference (or sum) is defined; scipy's ``as_euler`` then sets the last angle to 0 and
+    gives the whole turn to the first, ``atan2(-R[1, 2], R[1, 1])``. Elsewhere ``angles`` as given.
+    Used by the ``grove_*`` encodings, whose models saw scipy's values (an exactly bent 90-degree
+    elbow is at the lock: the two ways of writing it moved a released model's output by 0.1).
+    """
+    import torch
+
+    lock = (math.pi / 2 - angles[..., 1].abs()) <= SCIPY_LOCK_TOL
+    first = torch.atan2(-rotations[..., 1, 2], rotations[..., 1, 1])
+    locked = torch.stack([first, angles[..., 1], torch.zeros_like(first)], -1)
+    return torch.where(lock[..., None], locked, angles)
+
+
 def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "torch.Tensor | None" = None) -> "torch.Tensor":
     """The encoding from local rotation matrices in torch (any device, batched; for simulators).
 
@@ -273,6 +295,8 @@ def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "tor
         values = matrix_to_rot6d(rotations)
     else:
         values = matrix_to_euler(rotations, "xyz")
+        if spec.scipy_lock:
+            values = scipy_gimbal_lock(rotations, values)
         if spec.bodies == "amp15":
             values = unwrap_near_minus_pi(values)
     columns = [values.reshape(len(rotations), -1)]
