@@ -127,8 +127,6 @@ def test_instruction_target_is_the_checkpoints_text_feature(tiny_clip):
 
 
 def test_wrong_checkpoints_states_and_goal_files_get_one_clear_error(tmp_path):
-    with pytest.raises(ValueError, match="amp15 encoding"):
-        Pose2ClipReward(small_model(encoding="smpl24_euler_height"), torch.ones(32))
     model = small_model()
     with pytest.raises(ValueError, match="32-D feature"):
         Pose2ClipReward(model, torch.ones(16))
@@ -139,8 +137,8 @@ def test_wrong_checkpoints_states_and_goal_files_get_one_clear_error(tmp_path):
     ant.reset(seed=0)
     with pytest.raises(ValueError, match="humanoid15's bodies"):
         reward(ant.body_state(), torch.zeros(2, 8))
-    with pytest.raises(EncodingError, match="amp15_\\* encodings only"):
-        encode_body_state(make_vector_env("humanoid15", 1).body_state(), "smpl24_euler_height")
+    with pytest.raises(EncodingError, match="unknown pose encoding 'smpl22'"):
+        encode_body_state(make_vector_env("humanoid15", 1).body_state(), "smpl22")
     ant.close()
     with pytest.raises(FileNotFoundError, match="neither a key pose .*arms_raised"):
         load_goal_pose(str(tmp_path / "nope.npz"))
