@@ -131,3 +131,28 @@ def test_realism_figures_reach_the_report(evalset, tmp_path):
     realism = json.loads((out / "report.json").read_text())["realism"]
     assert set(realism) >= {"sim_render", "image_prompt", "hq_render"}
     assert len(realism["hq_render"]["views"]) == 5
+
+
+def test_eval_runs_on_a_checkpoint_imported_from_an_authors_file(evalset, tmp_path, capsys):
+    """`pose2clip import-reference` on a file written the GROVE authors' way, then `pose2clip eval --pose2clip`."""
+    from reference_files import relocate, write_reference_files
+
+    write_reference_files(tmp_path, [{"path": str(tmp_path / "model.pth"), "input": 73, "hidden": [16, 16],
+                                      "output": 32, "seed": 0}])
+    ckpt = tmp_path / "imported"
+    assert main(["import-reference", str(relocate(tmp_path / "model.pth")), "-o", str(ckpt), "--clip-model",
+                 evalset["config"].stem, "--clip-pretrained", "random", "--clip-random-seed", "0"]) == 0
+    out = tmp_path / "report"
+    assert main(argv(evalset, out, "--methods", "pose2clip", "--pose2clip", str(ckpt))) == 0
+    capsys.readouterr()
+    report = json.loads((out / "report.json").read_text())
+    assert report["run"]["pose2clip_checkpoint"] == str(ckpt)
+    assert any("one text tower for every method" in n for n in report["run"]["notes"])
+    from pose2clip.model.network import Pose2CLIP
+
+    sequences = load_pose_file(evalset["poses"])
+    poses = {k: np.concatenate([getattr(s, k) for s in sequences]) for k in ("root_orient", "body_pose", "transl")}
+    model = Pose2CLIP.from_pretrained(ckpt)
+    assert model.config.encoding == "grove_smpl24_euler_height" and [s.sequence for s in sequences] == report["pose_ids"]
+    direct = model.similarity(poses, [t["text"] for t in report["texts"]]).numpy()
+    assert np.allclose(report["methods"]["pose2clip"]["matrix"], direct, atol=1e-5)
