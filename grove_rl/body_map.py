@@ -337,7 +337,7 @@ def body_state_rotations(state: "BodyState") -> "torch.Tensor":
 
 @lru_cache(maxsize=8)
 def _share_table(device: "torch.device", dtype: "torch.dtype") -> "torch.Tensor":
-    """(24, 15): the share of each humanoid15 body's rotation vector that each SMPL joint gets (:data:`JOINT_SHARES`)."""
+    """(24, 15): the share of each humanoid15 body's rotation vector each SMPL joint gets (:data:`JOINT_SHARES`)."""
     import torch
 
     table = np.zeros((len(SMPL_JOINT_NAMES), len(HUMANOID15_BODIES)))

@@ -56,9 +56,11 @@ class GoalPoseDemo:
     moving, Pose2CLIP ranked an arm raised forward above one raised sideways early in the raise, against the
     teacher, and PPO raised the right arm forward (docs/grove_rl.md, "Learning demo")"""
     teacher: str = "kernel"
-    """the synthetic teacher (``pose2clip.testing.synthetic.TEACHERS``): "kernel", whose cosine falls with the
-    distance between two poses' body points; "smooth"'s is nearly flat among arms-up poses and blind to a limb's
-    twist, and PPO then settled in whichever arms-up pose it met first (docs/grove_rl.md, "Learning demo")"""
+    """the synthetic teacher (``pose2clip.testing.synthetic.TEACHERS``, or a Pose2CLIP checkpoint directory, e.g.
+    one of the GROVE authors' models converted by ``pose2clip import-reference``, for real CLIP geometry): "kernel",
+    whose cosine falls with the distance between two poses' body points; "smooth"'s is nearly flat among arms-up
+    poses and blind to a limb's twist, and PPO then settled in whichever arms-up pose it met first
+    (docs/grove_rl.md, "Learning demo")"""
     feature_dim: int = 1024
     """width of the synthetic teacher's features (random features: their noise on a cosine is about
     1/sqrt(2 * width))"""

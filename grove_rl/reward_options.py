@@ -93,7 +93,8 @@ class RewardArgs:
     instruction: str | None = None
     """the skill in words ("raise both arms"): R_V's text target and the LLM's instruction"""
     pose2clip: str | None = None
-    """Pose2CLIP checkpoint (a directory or a hub id; any encoding, e.g. one from pose2clip import-reference): R_V without rendering"""
+    """Pose2CLIP checkpoint (a directory or a hub id; any encoding, e.g. one from pose2clip import-reference):
+    R_V without rendering"""
     goal_pose: str | None = None
     """R_V's target as a pose to imitate instead of the instruction's text: a key pose name (arms_raised, ...)
     or a canonical pose file of one frame"""

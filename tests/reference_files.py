@@ -84,7 +84,7 @@ def write_reference_files(directory: Path, specs: list[dict]) -> None:
 
 
 def rewrite_zip(path: Path, out: Path, change=None, extra: dict[str, bytes] | None = None) -> Path:
-    """Copy the zip ``path`` to ``out`` member by member (stored), ``change(name, data) -> data``, then ``extra`` members."""
+    """Copy the zip ``path`` to ``out`` member by member (stored), ``change(name, data) -> data``, then ``extra``."""
     with zipfile.ZipFile(path) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_STORED) as dst, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # zipfile warns about the duplicate names some variants want
         for info in src.infolist():

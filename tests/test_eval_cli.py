@@ -153,6 +153,7 @@ def test_eval_runs_on_a_checkpoint_imported_from_an_authors_file(evalset, tmp_pa
     sequences = load_pose_file(evalset["poses"])
     poses = {k: np.concatenate([getattr(s, k) for s in sequences]) for k in ("root_orient", "body_pose", "transl")}
     model = Pose2CLIP.from_pretrained(ckpt)
-    assert model.config.encoding == "grove_smpl24_euler_height" and [s.sequence for s in sequences] == report["pose_ids"]
+    assert model.config.encoding == "grove_smpl24_euler_height"
+    assert [s.sequence for s in sequences] == report["pose_ids"]
     direct = model.similarity(poses, [t["text"] for t in report["texts"]]).numpy()
     assert np.allclose(report["methods"]["pose2clip"]["matrix"], direct, atol=1e-5)

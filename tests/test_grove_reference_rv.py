@@ -11,7 +11,13 @@ import pytest
 import torch
 from reference_files import relocate, write_reference_files
 
-from grove_rl.body_map import body_state_smpl_rotations, body_state_to_poses, canonical_to_qpos, encode_body_state, hinges
+from grove_rl.body_map import (
+    body_state_smpl_rotations,
+    body_state_to_poses,
+    canonical_to_qpos,
+    encode_body_state,
+    hinges,
+)
 from grove_rl.factory import make_vector_env
 from grove_rl.rewards.semantic import Pose2ClipReward, load_goal_pose
 from pose2clip.model.encodings import ENCODINGS, encode_poses, pose_rotations
@@ -25,7 +31,8 @@ torch.set_num_threads(1)
 def imported(tmp_path_factory):
     """Checkpoints converted from authors'-layout files of both widths (small hidden layers, 32 outputs)."""
     root = tmp_path_factory.mktemp("authors")
-    specs = [{"path": str(root / f"w{w}.pth"), "input": w, "hidden": [32, 64], "output": 32, "seed": w} for w in (45, 73)]
+    specs = [{"path": str(root / f"w{w}.pth"), "input": w, "hidden": [32, 64], "output": 32, "seed": w}
+             for w in (45, 73)]
     write_reference_files(root, specs)
     return {w: import_reference(relocate(root / f"w{w}.pth"), root / f"ckpt{w}")[0] for w in (45, 73)}
 
@@ -62,8 +69,8 @@ def test_states_give_the_smpl_encodings_of_their_canonical_poses():
         lock = (np.pi / 2 - np.abs(want[:, 1:angles:3])).min(1) < 1e-3  # outer angles trade at gimbal lock
         assert diff[~lock].max() < 1e-4 and (~lock).sum() >= 40, (name, diff[~lock].max())
         if ENCODINGS[name].uses_height:
-            # the pelvis height scaled to SMPL's (measured: 0.027 m mean, 0.09 max off the canonical pose's, whose SMPL body
-            # has its lowest point on the floor; correlation 0.99)
+            # the pelvis height scaled to SMPL's (measured: 0.027 m mean, 0.09 max off the canonical pose's,
+            # whose SMPL body has its lowest point on the floor; correlation 0.99)
             assert np.abs(got[:, -1] - want[:, -1]).max() < 0.12 and np.corrcoef(got[:, -1], want[:, -1])[0, 1] > 0.95
 
 

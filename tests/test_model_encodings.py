@@ -250,7 +250,8 @@ def test_grove_encodings_are_the_authors_scipy_computation_written_out(poses):
     euler = Rotation.from_rotvec(pose_aa.reshape(-1, 3)).as_euler("xyz").reshape(n, 72)
     full = np.concatenate([euler, root_height(poses.transl)[:, None]], axis=1)
     assert_encoding_close(encode_poses(poses, "grove_smpl24_euler_height"), full, "grove_smpl24_euler_height")
-    calm = np.concatenate([euler[:, 3 * j:3 * j + 3] for j in (0, 1, 4, 10, 2, 5, 11, 3, 15, 16, 18, 22, 17, 19, 23)], 1)
+    calm_joints = (0, 1, 4, 10, 2, 5, 11, 3, 15, 16, 18, 22, 17, 19, 23)
+    calm = np.concatenate([euler[:, 3 * j:3 * j + 3] for j in calm_joints], 1)
     assert_encoding_close(encode_poses(poses, "grove_calm15_euler"), calm, "grove_calm15_euler")
     # the root differs from the y-up encoding's, the other joints do not
     y_up = encode_poses(poses, "smpl24_euler_height")

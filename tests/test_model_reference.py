@@ -59,7 +59,8 @@ def test_reader_gives_the_weights_and_the_converted_checkpoint_the_outputs(files
     mlp = read_reference_mlp(path)
     want = expected(path)
     assert mlp.input_dim == width and mlp.hidden == HIDDEN and mlp.output_dim == 512 and mlp.locations == [location]
-    assert torch.equal(mlp.linears[0][0], want["layers.0.weight"]) and torch.equal(mlp.linears[-1][1], want["output.bias"])
+    assert torch.equal(mlp.linears[0][0], want["layers.0.weight"])
+    assert torch.equal(mlp.linears[-1][1], want["output.bias"])
     assert all(w.device.type == "cpu" and w.dtype == torch.float32 for pair in mlp.linears for w in pair)
 
     out, config = import_reference(path, tmp_path / "ckpt")

@@ -7,7 +7,7 @@ from pose2clip.formats.shard_verify import verify_shards
 from pose2clip.formats.shards import read_index
 from pose2clip.skeleton import SMPL_JOINT_NAMES, forward_kinematics
 from pose2clip.testing.generator import random_motion
-from pose2clip.testing.synthetic import KERNEL_SCALE, synthetic_features, write_synthetic_shards
+from pose2clip.testing.synthetic import KERNEL_SCALE, checkpoint_features, synthetic_features, write_synthetic_shards
 
 
 def _unit_cosines(features: np.ndarray) -> np.ndarray:
@@ -62,5 +62,38 @@ def test_kernel_teacher_shards_verify_and_name_their_teacher(tmp_path):
                                         attrs={"views": 5, "feature_dim": 16})
         assert verify_shards(shards) == []
         assert read_index(shards)["attrs"]["clip_model"] == f"synthetic-{teacher}"
-    with pytest.raises(ValueError, match="teacher: expected one of \\('smooth', 'kernel'\\), found 'sharp'"):
+    with pytest.raises(ValueError, match="teacher: expected one of \\('smooth', 'kernel'\\) or a Pose2CLIP checkpoint "
+                                         "directory, found 'sharp'"):
         write_synthetic_shards(tmp_path / "bad", sequences=1, frames=2, dim=4, teacher="sharp")
+
+
+def test_a_checkpoint_teacher_gives_the_checkpoints_predictions_of_the_turned_poses(tmp_path):
+    import torch
+    from scipy.spatial.transform import Rotation
+
+    from pose2clip.formats.canonical import root_height
+    from pose2clip.model.config import Pose2CLIPConfig
+    from pose2clip.model.encodings import encode_poses
+    from pose2clip.model.network import Pose2CLIP
+
+    torch.manual_seed(0)
+    config = Pose2CLIPConfig(encoding="grove_smpl24_euler_height", hidden=[16], output_dim=8, activation="relu",
+                             clip_model="ViT-B-32", clip_pretrained="file:teacher.pt")
+    Pose2CLIP(config).save_pretrained(tmp_path / "teacher")
+    model = Pose2CLIP.from_pretrained(tmp_path / "teacher")
+    motion = random_motion(6, seed=1)
+    height = root_height(motion.transl)
+    features = checkpoint_features(motion.root_orient, motion.body_pose, height, tmp_path / "teacher", (0.0, 90.0))
+    assert features.shape == (6, 2, 8) and features.dtype == np.float32
+    turned = (Rotation.from_euler("y", 90, degrees=True) * Rotation.from_rotvec(motion.root_orient)).as_rotvec()
+    for view, root in ((0, motion.root_orient), (1, turned)):
+        x = encode_poses({"root_orient": root, "body_pose": motion.body_pose, "root_height": height},
+                         config.encoding)
+        with torch.no_grad():
+            assert np.allclose(features[:, view], model(torch.from_numpy(x)).numpy(), atol=1e-6)
+    assert np.abs(features[:, 0] - features[:, 1]).max() > 1e-3  # the root's heading reaches a grove_* model
+    shards = write_synthetic_shards(tmp_path / "shards", sequences=3, frames=4, dim=8,
+                                    teacher=str(tmp_path / "teacher"), attrs={"views": 5, "feature_dim": 8})
+    assert verify_shards(shards) == []
+    attrs = read_index(shards)["attrs"]
+    assert attrs["clip_model"] == "ViT-B-32" and attrs["clip_pretrained"] == "file:teacher.pt"

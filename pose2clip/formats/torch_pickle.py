@@ -126,7 +126,8 @@ class RestrictedUnpickler(pickle.Unpickler):
             if len(raw) != count * marker.dtype.itemsize:
                 raise PickledModuleError(f"{self._where}: data/{key}: expected {count} {marker.name} elements "
                                          f"({count * marker.dtype.itemsize} bytes), found {len(raw)} bytes")
-            self.storages[key] = torch.from_numpy(np.frombuffer(raw, marker.dtype.newbyteorder("<")).astype(marker.dtype))
+            values = np.frombuffer(raw, marker.dtype.newbyteorder("<")).astype(marker.dtype)  # a writable copy
+            self.storages[key] = torch.from_numpy(values)
             if location not in self.locations:
                 self.locations.append(location)
         elif self.storages[key].numel() != count:

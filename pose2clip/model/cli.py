@@ -1,4 +1,4 @@
-"""`pose2clip cluster`, `pose2clip fit` (flags from ``ClusterOptions`` / ``FitOptions``) and `pose2clip import-reference`."""
+"""`pose2clip cluster`, `fit` (flags from ``ClusterOptions`` / ``FitOptions``) and `import-reference`."""
 
 from __future__ import annotations
 

@@ -207,7 +207,7 @@ def import_reference(path: str | os.PathLike, out: str | os.PathLike, encoding: 
     ``out`` is a FileExistsError unless ``force``. The written checkpoint is loaded back and
     must give the same outputs as the read weights.
     """
-    from pose2clip.model.checkpoint import CONFIG_NAME, WEIGHTS_NAME, save_checkpoint
+    from pose2clip.model.checkpoint import CONFIG_NAME, WEIGHTS_NAME
     from pose2clip.model.network import Pose2CLIP
 
     path, out = Path(path), Path(out)
@@ -236,5 +236,5 @@ def reference_forward(mlp: ReferenceMLP, x: torch.Tensor) -> torch.Tensor:
     return torch.nn.functional.linear(x, weight, bias)
 
 
-__all__ = ["ENCODING_BY_WIDTH", "KNOWN_FILES", "REFERENCE_CLASSES", "REFERENCE_CLIP", "ReferenceMLP", "import_reference",
-           "read_reference_mlp", "reference_config", "reference_forward"]
+__all__ = ["ENCODING_BY_WIDTH", "KNOWN_FILES", "REFERENCE_CLASSES", "REFERENCE_CLIP", "ReferenceMLP",
+           "import_reference", "read_reference_mlp", "reference_config", "reference_forward"]

@@ -84,8 +84,8 @@ def is_checkpoint_teacher(teacher: str) -> bool:
     return teacher not in TEACHERS and (Path(teacher) / "config.json").is_file()
 
 
-def checkpoint_features(root_orient: np.ndarray, body_pose: np.ndarray, height: np.ndarray, checkpoint: str | os.PathLike,
-                        views: tuple[float, ...] = VIEW_YAWS_DEG) -> np.ndarray:
+def checkpoint_features(root_orient: np.ndarray, body_pose: np.ndarray, height: np.ndarray,
+                        checkpoint: str | os.PathLike, views: tuple[float, ...] = VIEW_YAWS_DEG) -> np.ndarray:
     """Features (N, V, D) float32: the checkpoint's raw predictions of each pose turned by each view's angle about y.
 
     The poses are canonical (y-up); ``height`` is their pelvis height. The model runs in its own
@@ -152,8 +152,9 @@ def write_synthetic_shards(directory: str | os.PathLike, sequences: int = 40, fr
     Every ``val_every``-th sequence is in the 'val' split (so validation is by sequence).
     ``tumbling`` tips each sequence over (see ``tumble``). ``motions``: canonical sequences
     to add after the random ones (e.g. the poses a simulated body reaches; same features, same
-    split rule). ``teacher``: :data:`TEACHERS` or a Pose2CLIP checkpoint directory. ``attrs`` are added to each shard's attributes
-    (default ``clip_model`` "synthetic-<teacher>", ``clip_pretrained`` "seed-<seed>").
+    split rule). ``teacher``: :data:`TEACHERS` or a Pose2CLIP checkpoint directory. ``attrs`` are
+    added to each shard's attributes (default ``clip_model`` "synthetic-<teacher>", ``clip_pretrained``
+    "seed-<seed>"; for a checkpoint teacher its ``clip_model``, ``clip_pretrained`` and ``teacher``).
     """
     directory = Path(directory)
     rng = np.random.default_rng(seed)
