@@ -398,8 +398,9 @@ def encode_body_state(state: "BodyState", encoding: str = "amp15_euler") -> "tor
     spec = get_encoding(encoding)
     if spec.bodies == "amp15":
         return encode_rotations(body_state_rotations(state), encoding).to(torch.float32)
-    height = body_state_root_height(state) if spec.uses_height else None
-    return encode_rotations(body_state_smpl_rotations(state), encoding, height).to(torch.float32)
+    rotations = body_state_smpl_rotations(state)
+    height = body_state_root_height(state).to(rotations.device) if spec.uses_height else None
+    return encode_rotations(rotations, encoding, height).to(torch.float32)
 
 
 def rotations_to_pose(rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -273,8 +273,9 @@ def test_encode_body_state_checks_its_input(cmu_round_trip):
     state = cmu_round_trip["state"]
     assert encode_body_state(state).shape == (2751, 45) and encode_body_state(state).dtype == torch.float32
     assert encode_body_state(state, "amp15_rot6d").shape == (2751, 90)
-    with pytest.raises(EncodingError, match="amp15_\\* encodings only"):
-        encode_body_state(state, "smpl24_euler_height")
+    assert encode_body_state(state, "smpl24_euler_height").shape == (2751, 73)  # the SMPL joints, by the shares
+    with pytest.raises(EncodingError, match="unknown pose encoding 'amp16_euler'"):
+        encode_body_state(state, "amp16_euler")
     ant = make_vector_env("ant", 1)
     ant.reset(seed=0)
     with pytest.raises(ValueError, match="humanoid15's bodies"):
@@ -287,9 +288,10 @@ def test_encode_body_state_on_cuda(cmu_round_trip):
 
     state = cmu_round_trip["state"]
     on_gpu = dataclasses.replace(state, quat=state.quat.cuda())
-    got = encode_body_state(on_gpu)
-    assert got.device.type == "cuda"
-    torch.testing.assert_close(got.cpu(), encode_body_state(state), atol=1e-5, rtol=0)
+    for name in ("amp15_euler", "grove_calm15_euler", "grove_smpl24_euler_height"):
+        got = encode_body_state(on_gpu, name)
+        assert got.device.type == "cuda"
+        torch.testing.assert_close(got.cpu(), encode_body_state(state, name), atol=1e-5, rtol=0)
 
 
 def test_hinge_angles_to_poses_is_body_state_to_poses_without_a_simulator():
