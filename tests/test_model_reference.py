@@ -158,7 +158,7 @@ def test_wrong_shapes_are_refused(files, tmp_path, capsys):
     source = files["pose2clip"]
     grown = rewrite_zip(source, tmp_path / "grown.pth", lambda n, d: d.replace(b"M\x00\x01K-", b"M\x00\x02K-", 1)
                         if n.endswith("data.pkl") else d)
-    refused(grown, tmp_path / "o3", capsys, "reaches element")
+    refused(grown, tmp_path / "o3", capsys, "more elements than its storage")
 
 
 def test_fitted_checkpoints_keep_their_config_bytes_and_outputs(tmp_path):
@@ -176,3 +176,14 @@ def test_fitted_checkpoints_keep_their_config_bytes_and_outputs(tmp_path):
     (tmp_path / "fit" / "config.json").write_text(json.dumps(bad))
     with pytest.raises(ValueError, match="field 'source'"):
         Pose2CLIP.from_pretrained(tmp_path / "fit")
+
+
+def test_tensor_views_never_outgrow_their_storage():
+    from pose2clip.formats.torch_pickle import _rebuild_tensor
+
+    storage = torch.arange(12, dtype=torch.float32)
+    assert torch.equal(_rebuild_tensor(storage, 2, (2, 3), (1, 2)), storage[2:8].reshape(3, 2).T)
+    with pytest.raises(pickle.UnpicklingError, match="more elements than its storage"):
+        _rebuild_tensor(storage, 0, (10**6, 10**6), (0, 0))  # a stride-0 bomb: 10^12 elements from 12
+    with pytest.raises(pickle.UnpicklingError, match="reaches element 12"):
+        _rebuild_tensor(storage, 1, (3, 4), (4, 1))

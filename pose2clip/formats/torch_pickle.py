@@ -158,7 +158,13 @@ def _rebuild_tensor(storage: Any, offset: Any, size: Any, stride: Any, requires_
         raise pickle.UnpicklingError(f"tensor: expected (storage, offset, size, stride, requires_grad, hooks), "
                                      f"found offset {offset!r}, size {size!r}, stride {stride!r}"[:300])
     _no_hooks(backward_hooks)
-    if 0 in size:
+    count = 1
+    for n in size:
+        count *= n
+    if count > storage.numel():  # a parameter never repeats its storage's elements (stride 0 would, hugely)
+        raise pickle.UnpicklingError(f"tensor: a view of size {size} has more elements than its storage's "
+                                     f"{storage.numel()}")
+    if count == 0:
         return storage.new_zeros(size)
     last = offset + sum((n - 1) * s for n, s in zip(size, stride))
     if last >= storage.numel():
