@@ -77,6 +77,18 @@ def test_axis_angle_round_trip_and_rotation_angle_near_0_and_pi():
         np.testing.assert_allclose(got, wrapped, rtol=1e-6, atol=1e-15)  # relative precision down to 1e-12 rad
 
 
+def test_torch_matrix_to_axis_angle_agrees_with_scipy_near_0_and_pi(random_rotations):
+    rotvec, angles = edge_rotvecs()
+    matrices = np.concatenate([axis_angle_to_matrix(rotvec), random_rotations.as_matrix()])
+    got = matrix_to_axis_angle(torch.from_numpy(matrices))
+    assert got.dtype == torch.float64 and got.shape == (len(matrices), 3)
+    np.testing.assert_allclose(axis_angle_to_matrix(got).numpy(), matrices, atol=1e-12)  # the same rotations
+    away = np.concatenate([np.abs(angles - np.pi) > 1e-3, np.ones(len(random_rotations), bool)])  # +-v at pi
+    np.testing.assert_allclose(got.numpy()[away], matrix_to_axis_angle(matrices)[away], atol=1e-9)
+    tiny = np.isin(angles, (1e-12, 1e-9))
+    np.testing.assert_allclose(got.numpy()[: len(angles)][tiny], rotvec[tiny], rtol=1e-6)  # full relative precision
+
+
 @pytest.mark.parametrize("order", ORDERS)
 def test_euler_agrees_with_scipy_and_round_trips(random_rotations, order):
     matrices = random_rotations.as_matrix()
