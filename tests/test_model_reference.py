@@ -159,6 +159,8 @@ def test_wrong_shapes_are_refused(files, tmp_path, capsys):
     grown = rewrite_zip(source, tmp_path / "grown.pth", lambda n, d: d.replace(b"M\x00\x01K-", b"M\x00\x02K-", 1)
                         if n.endswith("data.pkl") else d)
     refused(grown, tmp_path / "o3", capsys, "more elements than its storage")
+    odd = relocate(files["width50"], "cuda 3; rm", tmp_path / "odd.pth")  # storages 'saved on' a non-device
+    refused(odd, tmp_path / "o4", capsys, "expected a device string", "'cuda 3; rm'")
 
 
 def test_fitted_checkpoints_keep_their_config_bytes_and_outputs(tmp_path):

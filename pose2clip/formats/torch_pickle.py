@@ -36,6 +36,7 @@ MAX_STORAGE_BYTES = 256 << 20
 _RECORDS = frozenset({"byteorder", "version", ".format_version", ".storage_alignment", ".data/version",
                       ".data/serialization_id"})
 _STORAGE = re.compile(r"^data/(\d+)$")
+_DEVICE = re.compile(r"^[a-z_]{1,16}(:\d{1,4})?$")  # a torch device string: "cpu", "cuda:3", ...
 _STORAGE_DTYPES = {"FloatStorage": np.float32}
 
 
@@ -121,6 +122,9 @@ class RestrictedUnpickler(pickle.Unpickler):
             raise PickledModuleError(f"{self._where}: data.pkl: expected storage references ('storage', type, key, "
                                      f"device, count), found {pid!r}"[:300])
         _, marker, key, location, count = pid
+        if not _DEVICE.match(location):
+            raise PickledModuleError(f"{self._where}: data.pkl: storage {key}: expected a device string such as "
+                                     f"'cpu' or 'cuda:3', found {location[:40]!r}")
         if key not in self.storages:
             raw = self._read_storage(key)
             if len(raw) != count * marker.dtype.itemsize:
