@@ -2,6 +2,7 @@
 against an independent scipy reference (including rotations near 0 and pi; the rotation
 conversions themselves are tested in test_rotations.py)."""
 
+from dataclasses import replace
 from functools import reduce
 
 import numpy as np
@@ -243,19 +244,26 @@ def test_grove_encodings_are_the_authors_scipy_computation_written_out(poses):
     """Their adjust_height.py: ``from_rotvec(pose_aa).as_euler('xyz')`` of 24 joints + the height; the root
     in AMASS's Z-up world (the canonical body then faces -y); train_calm.py's CALM joints for 45 inputs."""
     n = len(poses)
+    hands = np.random.default_rng(4).normal(0, 0.4, (n, 30, 3))  # SMPL-X hand pose: left hand's 15 joints first
+    poses = replace(poses, hand_pose=hands.astype(np.float32))
     to_zup = Rotation.from_matrix([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
     assert np.allclose(to_zup.apply([[0, 1, 0], [0, 0, 1]]), [[0, 0, 1], [0, -1, 0]])  # up -> +z, forward -> -y
     zup = to_zup * Rotation.from_rotvec(poses.root_orient)
-    pose_aa = np.concatenate([zup.as_rotvec()[:, None], poses.body_pose, np.zeros((n, 2, 3))], axis=1)
+    pose_aa = np.concatenate([zup.as_rotvec()[:, None], poses.body_pose, poses.hand_pose[:, :2]], axis=1)  # [:, 0:72]
     euler = Rotation.from_rotvec(pose_aa.reshape(-1, 3)).as_euler("xyz").reshape(n, 72)
     full = np.concatenate([euler, root_height(poses.transl)[:, None]], axis=1)
     assert_encoding_close(encode_poses(poses, "grove_smpl24_euler_height"), full, "grove_smpl24_euler_height")
     calm_joints = (0, 1, 4, 10, 2, 5, 11, 3, 15, 16, 18, 22, 17, 19, 23)
     calm = np.concatenate([euler[:, 3 * j:3 * j + 3] for j in calm_joints], 1)
     assert_encoding_close(encode_poses(poses, "grove_calm15_euler"), calm, "grove_calm15_euler")
-    # the root differs from the y-up encoding's, the other joints do not
+    # the root and the hand slots differ from the y-up encoding's, the other joints do not
     y_up = encode_poses(poses, "smpl24_euler_height")
-    assert np.abs(y_up[:, :3] - full[:, :3]).max() > 0.5 and np.allclose(y_up[:, 3:], full[:, 3:], atol=1e-5)
+    assert np.abs(y_up[:, :3] - full[:, :3]).max() > 0.5 and np.allclose(y_up[:, 3:66], full[:, 3:66], atol=1e-5)
+    assert np.allclose(y_up[:, 66:72], 0) and np.abs(full[:, 66:72]).max() > 0.5
+    no_hands = {"root_orient": poses.root_orient, "body_pose": poses.body_pose, "transl": poses.transl}
+    assert np.allclose(encode_poses(no_hands, "grove_smpl24_euler_height")[:, 66:72], 0)  # none given: identity
+    with pytest.raises(EncodingError, match="field 'hand_pose': expected shape"):
+        encode_poses({**no_hands, "hand_pose": hands[:3]}, "grove_calm15_euler")
 
 
 def test_grove_encodings_write_gimbal_lock_as_scipy_does():

@@ -59,9 +59,10 @@ SMPL rest pose).
     faces -y, its up +z). ``grove_smpl24_euler_height``: the 24 SMPL joints in SMPL order, then
     the root height (as ``smpl24_euler_height``'s). ``grove_calm15_euler``: the 15 joints
     :data:`CALM15_SMPL_JOINTS` in that order (the CALM humanoid's bodies; foot and hand joints,
-    not ankle and wrist; spine1 alone for the torso). Joints 22/23 are identity here as in
-    ``smpl24_euler_height`` (the authors' data held the first two MANO joints of the left hand
-    there). At gimbal lock the Euler angles are scipy's (:func:`scipy_gimbal_lock`).
+    not ankle and wrist; spine1 alone for the torso). Joints 22/23 are the first two joints of
+    ``hand_pose`` when the poses have one (the authors took ``pose[:, 0:72]`` of SMPL-H/SMPL-X
+    poses: the left hand's first two finger joints), else identity. At gimbal lock the Euler
+    angles are scipy's (:func:`scipy_gimbal_lock`).
 
 Everything is computed in torch, batched, on any device with float64 (the rotation
 conversions are :mod:`pose2clip.rotations`'):
@@ -152,6 +153,7 @@ class PoseEncoding:
     joints: tuple[int, ...] | None = None  # the SMPL joints written, in order (None: all of ``bodies``)
     root_frame: str = "canonical"  # the root rotation's world: "canonical" (y-up) or "zup" (AMASS's Z-up)
     scipy_lock: bool = False  # at gimbal lock, write Euler angles as scipy does (:func:`scipy_gimbal_lock`)
+    hand_slots: bool = False  # SMPL joints 22/23 from the first two hand-pose joints (:func:`hand_slot_rotvecs`)
 
     @property
     def num_rotations(self) -> int:
@@ -169,10 +171,10 @@ ENCODINGS: dict[str, PoseEncoding] = {
         PoseEncoding("amp15_rot6d", 90, "amp15", "rot6d", False, "15 humanoid bodies x 6-D rotation"),
         PoseEncoding("grove_calm15_euler", 45, "smpl24", "euler", False,
                      "GROVE release: 15 SMPL joints (CALM order) x Euler 'xyz', root in AMASS's Z-up world",
-                     CALM15_SMPL_JOINTS, "zup", True),
+                     CALM15_SMPL_JOINTS, "zup", True, True),
         PoseEncoding("grove_smpl24_euler_height", 73, "smpl24", "euler", True,
                      "GROVE release: 24 SMPL joints x Euler 'xyz' + root height, root in AMASS's Z-up world",
-                     None, "zup", True),
+                     None, "zup", True, True),
     )
 }
 
@@ -363,6 +365,24 @@ def _height(poses: PoseMapping, n: int, device: "torch.device") -> "torch.Tensor
     return height
 
 
+def hand_slot_rotvecs(poses: PoseSequence | PoseMapping, n: int, device: "torch.device") -> "torch.Tensor | None":
+    """(N, 2, 3) float64: the first two ``hand_pose`` joints, what the GROVE authors' data held as SMPL joints 22/23.
+
+    None when the poses carry no ``hand_pose`` (a PoseSequence without hands, a mapping without the key).
+    """
+    hands = poses.hand_pose if isinstance(poses, PoseSequence) else poses.get("hand_pose")
+    if hands is None:
+        return None
+    hands = _field({"hand_pose": hands}, "hand_pose", device)
+    if n == 1 and hands.ndim == 2 and hands.shape[0] != 1:  # one pose's (J, 3)
+        hands = hands[None]
+    per_pose = hands[0].numel() if len(hands) else 0
+    if hands.ndim < 2 or hands.shape[0] != n or per_pose % 3 or per_pose < 6:
+        raise EncodingError(f"poses: field 'hand_pose': expected shape ({n}, J, 3) with J >= 2, "
+                            f"found {tuple(hands.shape)}")
+    return hands.reshape(n, -1, 3)[:, :2]
+
+
 def _local_rotations(root: "torch.Tensor", body: "torch.Tensor", bodies: str) -> "torch.Tensor":
     """SMPL local rotations (N, 24, 3, 3), composed into the 15 humanoid bodies' for ``bodies="amp15"``."""
     local = smpl_local_rotations(root, body)
@@ -407,7 +427,11 @@ def encode_poses_torch(poses: PoseSequence | PoseMapping, encoding: str,
         raise EncodingError(
             f"poses: field 'root_height': encoding {encoding!r} needs 'root_height' or 'transl', found neither"
         )
-    return encode_rotations(_local_rotations(root, body, spec.bodies), encoding, height).to(torch.float32)
+    local = _local_rotations(root, body, spec.bodies)
+    hands = hand_slot_rotvecs(poses, len(root), root.device) if spec.hand_slots else None
+    if hands is not None:
+        local = torch.cat([local[:, :22], axis_angle_to_matrix(hands)], dim=1)
+    return encode_rotations(local, encoding, height).to(torch.float32)
 
 
 def encode_poses(poses: PoseSequence | PoseMapping, encoding: str) -> np.ndarray:
