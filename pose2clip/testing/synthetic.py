@@ -64,7 +64,9 @@ def synthetic_features(root_orient: np.ndarray, body_pose: np.ndarray, height: n
     the view's angle about y plus the pelvis height, ``c`` a common offset. ``"kernel"``:
     ``sqrt(2 / dim) cos(W q_v / s + b)`` of the body points ``q_v`` (joints and axis points,
     relative to the pelvis, turned by the view), ``W`` standard normal and ``b`` uniform in
-    [0, 2 pi), drawn for each view, ``s`` :data:`KERNEL_SCALE` (the pelvis height unused).
+    [0, 2 pi), drawn for each view, ``s`` :data:`KERNEL_SCALE` (the pelvis height unused). A
+    checkpoint directory: :func:`checkpoint_features` (``dim`` and ``seed`` unused: the
+    checkpoint's width, no randomness).
     """
     if teacher not in TEACHERS:
         if is_checkpoint_teacher(teacher):
