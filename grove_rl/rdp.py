@@ -2,8 +2,8 @@
 
 Every environment step, ``F`` = the mean of R_V over the parallel environments. When ``F`` has
 dropped ``drops`` times in a row (each value below the one before; 8 by default) and the last
-value is below ``threshold`` (0.1), and at least ``cooldown_steps`` steps have passed since the
-last regeneration, the LLM is asked for a new R_L, with feedback saying what happened (the F
+value is below ``threshold`` (0.1), and at least ``cooldown_steps`` environment steps (the
+global step: one vector step of N environments is N) have passed since the last regeneration, the LLM is asked for a new R_L, with feedback saying what happened (the F
 values, the instruction, the code in use and its components' means) and the code in use.
 
 The new code goes through the sandbox; a refusal goes back to the LLM as feedback for one more
@@ -30,7 +30,8 @@ class DropRule:
 
     A drop is a value strictly below the one before; any other value (equal or higher) restarts
     the count. Firing restarts the count too, and starts the cool-down: the next firing needs
-    ``drops`` new drops and at least ``cooldown`` further steps. The first firing needs no cool-down.
+    ``drops`` new drops and at least ``cooldown`` further steps (each ``update`` counts ``steps``:
+    the environment steps of that vector step). The first firing needs no cool-down.
     """
 
     def __init__(self, drops: int = 8, threshold: float = 0.1, cooldown: int = 0) -> None:
@@ -39,12 +40,12 @@ class DropRule:
         self.previous: float | None = None
         self.since_fire: int | None = None  # steps since the last firing (None: never fired)
 
-    def update(self, f: float) -> bool:
-        """Take the step's F; True when a regeneration should happen now."""
+    def update(self, f: float, steps: int = 1) -> bool:
+        """Take the step's F (after ``steps`` environment steps); True when a regeneration should happen now."""
         self.count = self.count + 1 if self.previous is not None and f < self.previous else 0
         self.previous = f
         if self.since_fire is not None:
-            self.since_fire += 1
+            self.since_fire += steps
         cooled = self.since_fire is None or self.since_fire >= self.cooldown
         if self.count >= self.drops and f < self.threshold and cooled:
             self.count, self.since_fire = 0, 0
@@ -84,6 +85,7 @@ class RewardDesignLoop:
         self.rule = DropRule(self.options.drops, self.options.threshold, self.options.cooldown_steps)
         self.recent: deque[float] = deque(maxlen=self.options.drops + 1)
         self.regenerations = 0
+        self._last_step: int | None = None
 
     def on_step(self, global_step: int, env: object = None, done: object = None) -> None:
         """After each environment step: update F and regenerate R_L when the rule fires (a ``TrainCallback``)."""
@@ -91,7 +93,9 @@ class RewardDesignLoop:
             return
         f = float(self.reward.last_r_v.mean())
         self.recent.append(f)
-        if self.rule.update(f) and self.regenerations < self.options.max_regenerations:
+        steps = 1 if self._last_step is None else max(1, global_step - self._last_step)
+        self._last_step = global_step
+        if self.rule.update(f, steps) and self.regenerations < self.options.max_regenerations:
             self.regenerations += 1
             self.regenerate(global_step)
 
@@ -139,23 +143,28 @@ def request_reward(ask: CodeSource, compile: Compiler, feedback: str | None, pre
 
     Returns the accepted reward (None if none) and what happened: ``status`` (``accepted``,
     ``refused``: every try refused, ``llm_failed``: the LLM or the compiler failed otherwise),
-    ``reasons`` (one per failed try) and ``new_code`` (the last code received, or None).
+    ``reasons`` (one per failed try, and the reasons of the LLM requests retried on the way, read
+    from ``ask.retries()`` where ``ask`` has it) and ``new_code`` (the last code received, or None).
     """
     outcome: dict = {"status": None, "reasons": [], "new_code": None}
-    for _ in range(attempts):
+    retries: Callable[[], list[str]] | None = getattr(ask, "retries", None)
+    for attempt in range(1, attempts + 1):
         try:
             code = ask(feedback, previous)
         except Exception as err:  # the LLM failed (LLMError, a network error): nothing to compile
             outcome["status"] = "llm_failed"
             outcome["reasons"].append(f"{type(err).__name__}: {err}")
             return None, outcome
+        if retries is not None:
+            outcome["reasons"].extend(f"LLM request retried: {reason}" for reason in retries())
         outcome["new_code"] = code
         try:
             compiled = compile(code)
         except refusal_types as err:
             outcome["status"] = "refused"
             outcome["reasons"].append(str(err))
-            feedback = f"The sandbox refused your code: {err}\nFix it and return the whole function."
+            feedback = (f"The sandbox refused your code (try {attempt} of {attempts}): {err}\n"
+                        "Fix it and return the whole function.")
             previous = code
             continue
         except Exception as err:

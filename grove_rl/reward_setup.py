@@ -13,7 +13,11 @@ saying what was decided (printed by ``grove train``). Which parts each ``--rewar
 
 The first R_L comes from ``--reward-code`` (a refusal by the sandbox is an input error) or from
 the LLM, whose refusals go back to it as feedback (``--rdp-attempts`` tries); when the LLM gives
-nothing usable, ``grove`` starts on R_V alone (the RDP may bring an R_L later) and ``llm`` fails.
+nothing usable, ``grove`` starts on R_V alone (the RDP may bring an R_L later) and ``llm`` fails
+before training (a ``ValueError``: exit 2), since R_V is not part of its total.
+
+``--pose2clip`` names a checkpoint directory; a Hugging Face Hub id is asked for explicitly as
+``hf:owner/name`` (a path that does not exist is "no such directory", never a Hub request).
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ def _semantic_reward(args: RewardArgs, config: PPOConfig) -> RewardFn:
                              f"not {config.env!r}; use --rv render for other embodiments")
         from pose2clip.model.network import Pose2CLIP
 
-        model = Pose2CLIP.from_pretrained(args.pose2clip)
+        model = Pose2CLIP.from_pretrained(_checkpoint_name(args.pose2clip))
         if goal is not None:
             return Pose2ClipReward.from_goal_pose(model, goal)
         return Pose2ClipReward.from_instruction(model, args.instruction)
@@ -67,6 +71,20 @@ def _semantic_reward(args: RewardArgs, config: PPOConfig) -> RewardFn:
     if goal is not None:
         return RenderClipReward.from_goal_pose(config.env, goal, encoder, **kwargs)
     return RenderClipReward.from_instruction(config.env, args.instruction, encoder, baseline=args.vlm_baseline, **kwargs)
+
+
+def _checkpoint_name(name: str) -> str:
+    """``--pose2clip``'s value for ``from_pretrained``: an existing directory, or a Hub id given as ``hf:owner/name``."""
+    if name.startswith(HUB_PREFIX):
+        return name[len(HUB_PREFIX):]
+    if not Path(name).exists():
+        raise FileNotFoundError(f"--pose2clip {name}: no such directory (a Hugging Face Hub checkpoint is asked for "
+                                f"as {HUB_PREFIX}owner/name)")
+    return name
+
+
+#: How ``--pose2clip`` asks for a Hugging Face Hub checkpoint.
+HUB_PREFIX = "hf:"
 
 
 def _llm_writer(args: RewardArgs):
@@ -160,6 +178,8 @@ def build_reward(args: RewardArgs, config: PPOConfig, run_dir: Path) -> RewardSe
             return writer.generate(args.instruction, config.env, feedback, previous,
                                    max_episode_steps=config.max_episode_steps)
 
+        ask.retries = lambda: list(writer.last_retries)  # type: ignore[attr-defined]  (read by request_reward)
+
         if args.reward_code is not None:
             from grove_rl.llm.client import load_reward_code
 
@@ -173,12 +193,12 @@ def build_reward(args: RewardArgs, config: PPOConfig, run_dir: Path) -> RewardSe
             llm, outcome = request_reward(ask, compile_code, None, None, args.rdp_options.attempts, (SandboxError,))
             start_event = {"event": "initial_llm_reward", "global_step": 0, "old_code": None, **outcome,
                            "in_use": "new" if llm is not None else "R_V alone"}
-            if llm is None and semantic is None:
-                raise RuntimeError(f"the LLM gave no usable reward ({outcome['status']}): "
-                                   + "; ".join(outcome["reasons"]))
+            if llm is None and (semantic is None or kind == "llm"):
+                raise ValueError(f"--reward {kind}: the LLM gave no usable reward code ({outcome['status']}), and "
+                                 "R_L is the whole reward here: " + "; ".join(outcome["reasons"]))
             setup.notes.append("R_L: from the LLM" if llm is not None else
                                f"R_L: none yet, the LLM's answers were {outcome['status']}; starting on R_V alone")
-    reward = GroveReward(semantic, llm, args.weights, use_semantic=kind != "llm")
+    reward = GroveReward(semantic, llm, args.weights, use_semantic=kind != "llm", kind=kind)
     if start_event is not None:
         reward.events.append(start_event)
     if rdp:

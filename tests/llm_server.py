@@ -7,7 +7,8 @@
 
 It answers ``POST /v1/chat/completions`` only, with the next item of the script: a string is
 one choice's content; a :class:`Reply` can also hold several choices, an HTTP error status, a
-delay (to make the client time out), a finish reason or a raw (malformed) body. Past the end of the script every request
+delay (to make the client time out), a slow trickle of the body, a finish reason or a raw
+(malformed) body. Past the end of the script every request
 gets HTTP 400, which clients do not retry, so no loop runs unbounded. It binds 127.0.0.1 on a
 free port and stops when the ``with`` block ends (a delayed reply is cut short then).
 """
@@ -37,6 +38,8 @@ class Reply:
     """Every choice's finish reason (``"length"``: cut off at the token limit)."""
     raw: str | None = None
     """A body to send as it is (status ``status``), instead of the choices; for malformed responses."""
+    trickle_s: float = 0.0
+    """Send the headers at once, then the body one byte every ``trickle_s`` seconds (a slow-trickle server)."""
 
 
 @dataclass
@@ -63,14 +66,22 @@ def scripted_server(answers: Sequence[str | Reply]) -> Iterator[ScriptedServer]:
             """Answer with ``body`` as JSON."""
             self._send_bytes(status, json.dumps(body).encode())
 
-        def _send_bytes(self, status: int, data: bytes) -> None:
-            """Answer with ``data``; a client that already gave up is no error."""
+        def _send_bytes(self, status: int, data: bytes, trickle_s: float = 0.0) -> None:
+            """Answer with ``data`` (a byte every ``trickle_s`` s if set); a client that already gave up is no error."""
             try:
                 self.send_response(status)
                 self.send_header("Content-Type", "application/json")
                 self.send_header("Content-Length", str(len(data)))
                 self.end_headers()
-                self.wfile.write(data)
+                if not trickle_s:
+                    self.wfile.write(data)
+                    return
+                self.wfile.flush()
+                for i in range(len(data)):
+                    if stop.wait(trickle_s):
+                        return
+                    self.wfile.write(data[i:i + 1])
+                    self.wfile.flush()
             except (BrokenPipeError, ConnectionResetError):  # the client gave up (time-out)
                 pass
 
@@ -98,13 +109,13 @@ def scripted_server(answers: Sequence[str | Reply]) -> Iterator[ScriptedServer]:
                                                     "type": "server_error"}})
                 return
             contents = reply.content if isinstance(reply.content, list) else [reply.content]
-            self._send(200, {
+            self._send_bytes(200, json.dumps({
                 "id": f"chatcmpl-{index}", "object": "chat.completion", "created": int(time.time()),
                 "model": body.get("model", ""),
                 "choices": [{"index": i, "message": {"role": "assistant", "content": c},
                              "finish_reason": reply.finish_reason} for i, c in enumerate(contents)],
                 "usage": {"prompt_tokens": 0, "completion_tokens": 0, "total_tokens": 0},
-            })
+            }).encode(), reply.trickle_s)
 
     server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
     server.daemon_threads = True

@@ -242,7 +242,7 @@ STATIC_REFUSALS = {
     "wrong signature": ("def compute_reward(pos, quat):\n    return pos[:, 0, 0]\n", "signature must be exactly"),
     "defaults": (SIGNATURE.replace("action)", "action=torch.load('/tmp/x'))") + "\n    return pos[:, 0, 0]\n",
                  "signature must be exactly"),
-    "decorator": ("@torch.jit.script\n" + body("return pos[:, 0, 0]"), "decorators are not allowed"),
+    "decorator": ("@torch.no_grad\n" + body("return pos[:, 0, 0]"), "decorators are not allowed"),
     "no return": (body("x = 1"), "never returns"),
     "module-level statement": ("torch.load('/tmp/x')\n" + body("return pos[:, 0, 0]"),
                                "only constant assignments"),
@@ -270,8 +270,9 @@ def test_a_syntax_error_names_its_line():
 # ---------------------------------------------------------------- refusals by the dry run (and its guards)
 
 DRY_RUN_REFUSALS = {
-    "python power never ends": (body("x = 10 ** 10 ** 10\nreturn pos[:, 0, 0]"), "did not finish within 1 s"),
-    "module level never ends": ("X = 10 ** 10 ** 10\n" + body("return pos[:, 0, 0]"), "did not finish within 1 s"),
+    "python power never ends": (body("x = 10 ** 10 ** 10\nreturn pos[:, 0, 0]"),
+                                "this power would make an integer of about 40000000000 bits"),
+    "module level never ends": ("X = 10 ** 10 ** 10\n" + body("return pos[:, 0, 0]"), "this power would make"),
     "capped loops, long work": (body("x = pos[:, 0, 0]\nfor i in range(1000):\n    for j in range(1000):\n"
                                      "        x = torch.sin(x + pos[:, 1, 0])\nreturn x"), "did not finish within 1 s"),
     "huge range": (body("x = 0.0\nfor i in range(10 ** 9):\n    x = x + 1.0\nreturn pos[:, 0, 0]"),
@@ -287,7 +288,8 @@ DRY_RUN_REFUSALS = {
     "outer products grow": (body("a = pos.reshape(-1)\nfor i in range(3):\n"
                                  "    a = a.reshape(-1, 1) * a.reshape(1, -1)\nreturn pos[:, 0, 0]"),
                             "ran out of its memory budget"),
-    "huge python list": (body("x = [0.0] * 10 ** 9\nreturn pos[:, 0, 0]"), "ran out of its memory budget"),
+    "huge python list": (body("x = [0.0] * 10 ** 9\nreturn pos[:, 0, 0]"),
+                         "repeating a list, tuple or string to more than 65536 items"),
     "nan": (body("return pos[:, 0, 0] / 0.0"), "the total has non-finite values (nan or inf) in 4 of 4"),
     "inf component": (body("c = torch.log(pos[:, 0, 0] * 0.0)\nreturn pos[:, 0, 2], {'c': c}"),
                       "component 'c' has non-finite values"),
@@ -440,7 +442,8 @@ def test_a_worker_that_dies_is_replaced_and_the_request_resent(sample, constants
     worker.kill()  # dead between requests: replaced before the next one
     assert compile_reward(ARMS_UP, constants, sample).report.means["total"] > 0
     assert dryrun._WORKER._process is not worker
-    endless = body("x = 10 ** 10 ** 10\nreturn pos[:, 0, 0]")
+    endless = body("x = pos[:, 0, 0]\nfor i in range(1000):\n    for j in range(1000):\n"
+                   "        x = torch.sin(x + pos[:, 1, 0])\nreturn x")
     worker = dryrun._WORKER._process
     threading.Timer(0.3, worker.kill).start()  # dies during a request: the request goes to a new worker
     with pytest.raises(SandboxError, match="did not finish within 1 s"):

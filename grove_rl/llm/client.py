@@ -3,7 +3,10 @@
 ``RewardWriter(LLMConfig.from_env()).generate("raise both arms", "humanoid15")`` builds the
 prompt (``grove_rl.llm.prompt``), asks the chat-completions API of OpenAI, vLLM, Ollama or a
 llama.cpp server, extracts the code from the answer and caches it on disk
-(``grove_rl.llm.cache``); a cache hit makes no request. Time-outs, connection failures, 429 and
+(``grove_rl.llm.cache``); a cache hit makes no request (unless it is the very code a correction is
+about). Each request has one total deadline (``timeout_s``: connecting, the headers and every
+read of the body, which is read in chunks and cut at the deadline or past ``MAX_RESPONSE_BYTES``).
+Time-outs, connection failures, 429 and
 5xx answers and malformed answers (empty, no code, more than one ``compute_reward``, cut off at
 the token limit) are retried with exponential back-off; after the last attempt one
 :class:`LLMError` gives every attempt's reason. Other HTTP errors (a bad key, an unknown model)
@@ -22,6 +25,7 @@ import logging
 import os
 import re
 import textwrap
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +43,9 @@ ENV_MODEL, ENV_BASE_URL, ENV_API_KEY = "GROVE_LLM_MODEL", "OPENAI_BASE_URL", "OP
 
 #: The key sent when a local server (base URL given) needs none; such servers accept any.
 NO_KEY = "no-key"
+
+#: Longest response body read from the server.
+MAX_RESPONSE_BYTES = 8 << 20
 
 _THINK = re.compile(r"<think>.*?</think>", re.DOTALL | re.IGNORECASE)
 _DEF = re.compile(rf"^[ \t]*def[ \t]+{FUNCTION_NAME}[ \t]*\(", re.MULTILINE)
@@ -164,7 +171,7 @@ class LLMConfig:
     max_tokens: int | None = None
     """Upper bound on each answer's length in tokens; ``None``: the server's."""
     timeout_s: float = 120.0
-    """Seconds one request may take before it counts as timed out."""
+    """Seconds one request may take in all (connect, headers, the whole body) before it counts as timed out."""
     max_attempts: int = 4
     """Requests tried before :class:`LLMError`."""
     backoff_s: float = 2.0
@@ -219,6 +226,8 @@ class RewardWriter:
         self.cache = None if config.cache_dir is None else RewardCodeCache(config.cache_dir)
         self._client = openai.OpenAI(api_key=config.api_key or NO_KEY, base_url=config.base_url,
                                      timeout=config.timeout_s, max_retries=0)
+        self.last_retries: list[str] = []
+        """The reasons of the attempts the last request retried before it succeeded (for the run's events)."""
 
     def generate(self, instruction: str, embodiment: str, feedback: str | None = None,
                  previous_code: str | None = None, *, max_episode_steps: int | None = None) -> str:
@@ -242,9 +251,10 @@ class RewardWriter:
         key = CacheKey(instruction=instruction, embodiment=embodiment, model=self.config.model,
                        prompt_hash=prompt_hash(messages), samples=self.config.samples,
                        temperature=self.config.temperature)
+        self.last_retries = []
         if self.cache is not None:
             cached = self.cache.get(key)
-            if cached is not None:
+            if cached is not None and previous_code not in cached:  # a correction never gets the code it corrects
                 log.info("reward code from the cache: %s", self.cache.path(key))
                 return cached
         codes, answers = self._ask(messages)
@@ -267,10 +277,9 @@ class RewardWriter:
                 log.warning("LLM attempt %d failed (%s); retrying in %.2g s", attempt, reasons[-1], wait)
                 time.sleep(wait)
             try:
-                raw = self._client.chat.completions.with_raw_response.create(
-                    model=cfg.model, messages=messages, temperature=cfg.temperature, **extra)
-            except openai.APITimeoutError:
-                reasons.append(f"timed out after {cfg.timeout_s:g} s")
+                body = self._request(messages, extra)
+            except (openai.APITimeoutError, TimeoutError):
+                reasons.append(f"timed out after {cfg.timeout_s:g} s (the whole request)")
                 continue
             except openai.APIConnectionError as err:
                 reasons.append(f"cannot reach {self._client.base_url}: {err}")
@@ -283,7 +292,7 @@ class RewardWriter:
                 raise LLMError(f"the LLM server refused the request (model {cfg.model!r}); not retried",
                                reasons) from None
             try:
-                choices = _choices(raw.text)
+                choices = _choices(body)
             except ValueError as err:
                 reasons.append(f"malformed response: {err}")
                 continue
@@ -298,9 +307,53 @@ class RewardWriter:
                 except CodeExtractionError as err:
                     problems.append(str(err))
             if codes:
+                self.last_retries = list(reasons)
                 return codes, answers
             reasons.append("malformed answer: " + "; ".join(problems))
         raise LLMError(f"the LLM gave no usable reward code after {cfg.max_attempts} attempts", reasons)
+
+
+    def _request(self, messages: list[dict[str, str]], extra: dict[str, object]) -> str:
+        """The response body of one request, within one deadline of ``timeout_s`` in all.
+
+        The request runs in a daemon thread that reads the body chunk by chunk and stops at the
+        deadline; the caller waits for it at most ``timeout_s``, so a server that trickles its
+        answer cannot hold it longer.
+
+        Raises:
+            TimeoutError: the deadline passed; the ``openai`` errors of the request otherwise.
+        """
+        cfg = self.config
+        deadline = time.monotonic() + cfg.timeout_s
+        result: dict[str, object] = {}
+
+        def read() -> None:
+            try:
+                with self._client.chat.completions.with_streaming_response.create(
+                        model=cfg.model, messages=messages, temperature=cfg.temperature, **extra) as response:
+                    chunks, size = [], 0
+                    for chunk in response.iter_bytes():
+                        chunks.append(chunk)
+                        size += len(chunk)
+                        if time.monotonic() > deadline:
+                            raise TimeoutError
+                        if size > MAX_RESPONSE_BYTES:
+                            raise ValueError(f"the response is longer than {MAX_RESPONSE_BYTES} bytes")
+                result["body"] = b"".join(chunks).decode("utf-8", errors="replace")
+            except BaseException as err:  # handed to the caller
+                result["error"] = err
+
+        thread = threading.Thread(target=read, daemon=True, name="llm-request")
+        thread.start()
+        thread.join(max(0.0, deadline - time.monotonic()))
+        if thread.is_alive():
+            raise TimeoutError
+        if "error" in result:
+            error = result["error"]
+            if isinstance(error, ValueError):
+                return json.dumps({"error": str(error)})  # malformed: retried
+            raise error  # type: ignore[misc]
+        return result["body"]  # type: ignore[return-value]
 
 
 def _choices(text: str) -> list[tuple[str, str | None]]:

@@ -36,6 +36,7 @@ import csv
 import json
 import math
 import shutil
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -53,6 +54,7 @@ from grove_rl.ppo.agent import ActorCritic
 from grove_rl.ppo.checkpoint import save_policy
 from grove_rl.ppo.config import PPOConfig
 from grove_rl.rewards.expert import ExpertTask, get_task
+from grove_rl.rewards.grove import event_line
 
 if TYPE_CHECKING:
     from grove_rl.envs.device_env import DeviceBatchedEnv
@@ -389,7 +391,9 @@ def train(config: PPOConfig, run_dir: Path, reward_fn: RewardFn | None = None, o
     def drain_events() -> None:
         events = getattr(reward_fn, "events", None)
         while events:
-            log.append_jsonl("reward_events.jsonl", events.pop(0))
+            event = events.pop(0)
+            log.append_jsonl("reward_events.jsonl", event)
+            tqdm.write(event_line(event), file=sys.stderr)
 
     try:
         for update in range(1, num_updates + 1):

@@ -18,9 +18,11 @@ action cost as subtracted and each R_L component as ``r_l/NAME``; the total is t
 training logs anyway) and
 :attr:`GroveReward.last_r_v` the per-environment R_V (the RDP's F is its mean).
 
-An R_L that fails while training (raises, or returns non-finite values on a state its dry run
-did not meet) is dropped for the previous good one, or for none (R_V alone); the swap is kept in
-:attr:`GroveReward.events` with the reason, and training goes on.
+An R_L that fails while training (raises, overruns its time or memory, returns non-finite values
+or values beyond ``MAX_ABS_REWARD`` on a state its dry run did not meet) is dropped for the
+previous good one, or for none (R_V alone); the swap is kept in :attr:`GroveReward.events` with
+the reason (training prints each event, :func:`event_line`), and training goes on. At most
+``MAX_HISTORY`` R_Ls are kept (the one in use and the fall-backs before it); older ones are closed.
 """
 
 from __future__ import annotations
@@ -34,10 +36,13 @@ import torch
 
 from grove_rl.envs.batched import RewardFn
 from grove_rl.envs.body_state import BodyState
+from grove_rl.llm.sandbox.namespace import MAX_ABS_REWARD
 from grove_rl.reward_options import GroveOptions
 
 #: Columns every GROVE run logs per update (NaN where a term is absent).
 TERM_NAMES: tuple[str, ...] = ("r_v", "r_l", "weighted_r_v", "weighted_r_l", "alive", "action_cost")
+#: Most R_Ls kept: the one in use and the fall-backs before it.
+MAX_HISTORY = 3
 
 
 @dataclass(frozen=True)
@@ -70,10 +75,11 @@ class GroveReward:
         options: the weights.
         use_semantic: add ``w_V R_V`` to the total (False: R_V is computed for logging and the
             RDP's F only, the "LLM only with RDP" ablation).
+        kind: the ``--reward`` this set-up serves (``grove``, ``semantic``, ``llm``), for ``describe``.
     """
 
     def __init__(self, semantic: RewardFn | None, llm: LLMReward | None = None,
-                 options: GroveOptions | None = None, use_semantic: bool = True) -> None:
+                 options: GroveOptions | None = None, use_semantic: bool = True, kind: str = "grove") -> None:
         if semantic is None and llm is None:
             raise ValueError("GROVE reward: needs a semantic reward R_V, an LLM reward R_L, or both")
         self.semantic = semantic
@@ -87,12 +93,13 @@ class GroveReward:
         self.last_terms: dict[str, float] = {}
         self.last_r_v: torch.Tensor | None = None
         self.term_names = TERM_NAMES
+        self.kind = kind
         self.__name__ = "grove"
 
     def describe(self) -> dict[str, Any]:
         """The set-up, for the run's ``config.json``: the terms, their weights, the target, the first code."""
         return {
-            "reward": "grove", "semantic": getattr(self.semantic, "__name__", None) if self.semantic else None,
+            "reward": self.kind, "semantic": getattr(self.semantic, "__name__", None) if self.semantic else None,
             "target": getattr(self.semantic, "label", None), "semantic_in_total": self.use_semantic,
             "llm_code": self.llm.code if self.llm else None, **asdict(self.options),
         }
@@ -103,8 +110,10 @@ class GroveReward:
         return self.history[-1] if self.history else None
 
     def set_llm(self, llm: LLMReward) -> None:
-        """Use a new R_L from now on (the RDP's regeneration); the old one stays as a fall-back."""
+        """Use a new R_L from now on (the RDP's regeneration); the old one stays as a fall-back (``MAX_HISTORY``)."""
         self.history.append(llm)
+        while len(self.history) > MAX_HISTORY:
+            _close(self.history.pop(0))
 
     def __call__(self, state: BodyState, action: torch.Tensor) -> torch.Tensor:
         """The total reward (N,) on the CPU; records the terms (module docstring)."""
@@ -141,11 +150,11 @@ class GroveReward:
                 total = torch.as_tensor(total).detach().float().cpu().reshape(-1)
                 if total.shape != (state.pos.shape[0],):
                     raise ValueError(f"returned shape {tuple(total.shape)}, expected ({state.pos.shape[0]},)")
-                if not torch.isfinite(total).all():
-                    raise ValueError("returned non-finite values")
+                if not float(total.abs().amax()) <= MAX_ABS_REWARD:  # nan fails too
+                    raise ValueError(f"returned non-finite values or values beyond |r| <= {MAX_ABS_REWARD:g}")
                 return total, {k: torch.as_tensor(v).detach().float().cpu().reshape(-1) for k, v in components.items()}
             except Exception as err:  # untrusted code: any failure drops it, training goes on
-                self.history.pop()
+                _close(self.history.pop())
                 self.last_failure = f"{type(err).__name__}: {err}"
                 fallback = "the previous R_L" if self.history else ("R_V alone" if self.semantic else "no reward")
                 self.events.append({"event": "llm_reward_failed", "reason": f"{type(err).__name__}: {err}",
@@ -155,4 +164,25 @@ class GroveReward:
         return None, {}
 
 
-__all__ = ["GroveOptions", "GroveReward", "LLMReward", "TERM_NAMES", "llm_terms"]
+def _close(llm: LLMReward) -> None:
+    """Release an R_L no longer kept (a sandboxed reward's process)."""
+    close = getattr(llm.reward, "close", None)
+    if close is not None:
+        close()
+
+
+def event_line(event: dict[str, Any]) -> str:
+    """One console line for a reward event (``reward_events.jsonl`` holds it whole)."""
+    kind, step = event.get("event"), event.get("global_step")
+    at = f" at step {step}" if step is not None else ""
+    reasons = event.get("reasons") or ([event["reason"]] if event.get("reason") else [])
+    why = f"; reasons: {' | '.join(str(r)[:200] for r in reasons)}" if reasons else ""
+    if kind == "llm_reward_failed":
+        return f"R_L failed while training and was dropped, now {event.get('now')}{why}"
+    if kind in ("rdp_regeneration", "initial_llm_reward"):
+        what = "RDP regeneration" if kind == "rdp_regeneration" else "first R_L from the LLM"
+        return f"{what}{at}: {event.get('status')}, in use: {event.get('in_use')}{why}"
+    return f"reward event {kind}{at}"
+
+
+__all__ = ["GroveOptions", "GroveReward", "LLMReward", "MAX_HISTORY", "TERM_NAMES", "event_line", "llm_terms"]

@@ -47,11 +47,15 @@ class DryRunLimits:
         memory_bytes: address space the child may add to what it starts with.
         max_elements: the largest tensor ``torch.zeros``/``ones``/``full``/``arange``/``linspace``
             may make, at every call (not only in the dry run).
+        call_seconds: wall-clock time of one call of ``compute_reward``: the dry run's call, and
+            every later call in the reward's own process (``calls.py``), which is stopped past it.
+            The memory budget holds for that process too.
     """
 
     seconds: float = 5.0
     memory_bytes: int = 1 << 30
     max_elements: int = 1 << 24
+    call_seconds: float = 0.5
 
     def __post_init__(self) -> None:
         if not (0 < self.seconds <= 600):
@@ -60,6 +64,12 @@ class DryRunLimits:
             raise ValueError(f"memory_bytes must be at least 16 MiB, got {self.memory_bytes}")
         if self.max_elements < 1:
             raise ValueError(f"max_elements must be >= 1, got {self.max_elements}")
+        if not (0 < self.call_seconds <= self.seconds):
+            raise ValueError(f"call_seconds must be in (0, seconds], got {self.call_seconds}")
+
+    def as_tuple(self) -> tuple[float, int, int, float]:
+        """``(seconds, memory_bytes, max_elements, call_seconds)``, as the worker reads them."""
+        return self.seconds, self.memory_bytes, self.max_elements, self.call_seconds
 
 
 @dataclass(frozen=True)
@@ -149,6 +159,11 @@ _WORKER = _Worker()
 atexit.register(_WORKER.close)
 
 
+def request_worker(payload: dict, timeout: float) -> dict:
+    """One request to this trainer's worker (a dry run, or a reward's persistent process); its JSON answer."""
+    return _WORKER.request(payload, timeout)
+
+
 def dry_run(code: str, constants: Mapping[str, object], arguments: Mapping[str, torch.Tensor],
             limits: DryRunLimits) -> DryRunReport:
     """Build ``code`` and call it once on ``arguments`` (copied to the CPU) in a limited child process.
@@ -161,7 +176,7 @@ def dry_run(code: str, constants: Mapping[str, object], arguments: Mapping[str, 
         "code": code,
         "constants": {k: dict(v) if isinstance(v, Mapping) else v for k, v in constants.items()},
         "arrays": {name: t.detach().to("cpu").contiguous().numpy() for name, t in arguments.items()},
-        "limits": (limits.seconds, limits.memory_bytes, limits.max_elements),
+        "limits": limits.as_tuple(),
     }
     answer = _WORKER.request(payload, limits.seconds + _ANSWER_SLACK_SECONDS)
     if answer.get("status") != "ok":

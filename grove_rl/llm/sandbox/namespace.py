@@ -38,6 +38,17 @@ from grove_rl.llm.sandbox.policy import (
 _Tensor = torch.Tensor
 #: Most components a reward may return.
 MAX_COMPONENTS = 32
+#: Longest component name.
+MAX_NAME_CHARS = 64
+#: The bound on every value of the total and of each component: a result beyond it is refused like nan.
+MAX_ABS_REWARD = 1e4
+#: Longest string a module-level name may hold.
+MAX_CONSTANT_CHARS = 1000
+#: Largest Python integer (in bits) that ``*``, ``**`` and ``<<`` may make.
+MAX_INT_BITS = 4096
+#: Longest list, tuple or string that ``*`` may make by repetition.
+MAX_REPEAT = 1 << 16
+_SEQUENCES = (list, tuple, str)
 
 
 def _holds_tensor(value: object, depth: int = 0) -> bool:
@@ -71,6 +82,71 @@ def _loop(iterable: object) -> object:
     if count > MAX_LOOP:
         raise SandboxError(f"a loop of {count} iterations exceeds the cap of {MAX_LOOP}")
     return iterable
+
+
+def _capped(iterable: object) -> object:
+    """The argument of ``sum``/``list``/``tuple``/``dict`` and of ``*x`` unpacking: a generator (its own loop
+    is capped) or a sized object of at most ``MAX_LOOP`` items."""
+    return iterable if isinstance(iterable, types.GeneratorType) else _loop(iterable)
+
+
+def _index(value: object, key: object) -> object:
+    """``value[key]``, never with a size or a choice that depends on a tensor's values.
+
+    Refused: a boolean (mask) tensor as an index (``x[x > 0]`` has as many elements as the mask
+    has True values), a slice bound taken from a tensor, and a tensor indexing a list, tuple, dict
+    or string. Integer index tensors are fine: the result has the index's shape.
+    """
+    parts = key if type(key) is tuple else (key,)
+    for part in parts:
+        if isinstance(part, _Tensor):
+            if part.dtype == torch.bool or part.dtype == torch.uint8:
+                raise SandboxError("indexing with a boolean mask (x[mask]) gives a size that depends on the values: "
+                                   "keep the shape and choose per environment with torch.where(mask, x, 0)")
+            if not isinstance(value, _Tensor):
+                raise SandboxError("indexing a list, tuple or dict with a tensor is not allowed: a tensor's values "
+                                   "never choose Python objects")
+        elif type(part) is slice and (isinstance(part.start, _Tensor) or isinstance(part.stop, _Tensor)
+                                      or isinstance(part.step, _Tensor)):
+            raise SandboxError("a slice bound taken from a tensor (x[:n] with a tensor n) is not allowed: sizes "
+                               "come from shapes and constants")
+    return value[key]  # type: ignore[index]
+
+
+def _int_bound(bits: int, what: str) -> None:
+    """Refuse a Python integer result of more than ``MAX_INT_BITS`` bits."""
+    if bits > MAX_INT_BITS:
+        raise SandboxError(f"{what} would make an integer of about {bits} bits; Python integers in reward code are "
+                           f"capped at {MAX_INT_BITS} bits")
+
+
+def _mul(left: object, right: object) -> object:
+    """``left * right``: no sequence repeated by a tensor, no huge repetition or integer."""
+    left_seq, right_seq = isinstance(left, _SEQUENCES), isinstance(right, _SEQUENCES)
+    if left_seq or right_seq:
+        count = right if left_seq else left
+        if isinstance(count, _Tensor):
+            raise SandboxError("repeating a list, tuple or string by a tensor is not allowed: a tensor's values "
+                               "never become sizes")
+        if isinstance(count, int) and count * len(left if left_seq else right) > MAX_REPEAT:  # type: ignore[arg-type]
+            raise SandboxError(f"repeating a list, tuple or string to more than {MAX_REPEAT} items is not allowed")
+    elif type(left) is int and type(right) is int:
+        _int_bound(left.bit_length() + right.bit_length(), "this multiplication")
+    return left * right  # type: ignore[operator]
+
+
+def _pow(base: object, exponent: object) -> object:
+    """``base ** exponent``, with Python integer powers capped at ``MAX_INT_BITS`` bits."""
+    if type(base) in (int, bool) and type(exponent) in (int, bool) and exponent > 1 and abs(base) > 1:
+        _int_bound(base.bit_length() * exponent, "this power")
+    return base ** exponent  # type: ignore[operator]
+
+
+def _lshift(left: object, right: object) -> object:
+    """``left << right``, with Python integers capped at ``MAX_INT_BITS`` bits."""
+    if type(left) in (int, bool) and type(right) in (int, bool) and left:
+        _int_bound(left.bit_length() + right, "this shift")
+    return left << right  # type: ignore[operator]
 
 
 def _in(item: object, container: object) -> bool:
@@ -139,14 +215,14 @@ def _range(*args: Any) -> range:
 
 
 def _zip(*iterables: Any) -> list:
-    """``zip`` as a list, so loops over it are sized."""
-    return list(builtins.zip(*iterables))
+    """``zip`` as a list, so loops over it are sized (each iterable at most ``MAX_LOOP`` items)."""
+    return list(builtins.zip(*(_capped(i) for i in iterables)))
 
 
 def _enumerate(iterable: Any, start: int = 0) -> list:
-    """``enumerate`` as a list, so loops over it are sized."""
+    """``enumerate`` as a list, so loops over it are sized (at most ``MAX_LOOP`` items)."""
     _no_tensor("enumerate", (start,), {})
-    return list(builtins.enumerate(iterable, start))
+    return list(builtins.enumerate(_capped(iterable), start))
 
 
 def _internal_import(name: str, globals: object = None, locals: object = None, fromlist: object = (),
@@ -160,9 +236,25 @@ def _internal_import(name: str, globals: object = None, locals: object = None, f
     return module
 
 
+def _sum(iterable: Any, start: Any = 0) -> Any:
+    """``sum`` of at most ``MAX_LOOP`` items (a tensor counts its first dimension)."""
+    return builtins.sum(_capped(iterable), start)
+
+
+def _sequence(kind: type) -> Callable:
+    """``list``/``tuple``/``dict`` of at most ``MAX_LOOP`` items."""
+
+    def build(*args: Any, **kwargs: Any) -> Any:
+        return kind(*(_capped(a) for a in args), **kwargs)
+
+    build.__name__ = kind.__name__
+    return build
+
+
 def _builtins() -> dict[str, Callable]:
     """The whitelisted builtins under their names."""
-    plain = {name: getattr(builtins, name) for name in ("abs", "dict", "len", "list", "sum", "tuple")}
+    plain = {"abs": builtins.abs, "len": builtins.len, "sum": _sum,
+             **{kind.__name__: _sequence(kind) for kind in (dict, list, tuple)}}
     guarded = {name: _numeric_builtin(getattr(builtins, name)) for name in ("float", "int", "max", "min", "round")}
     table = {**plain, **guarded, "range": _range, "zip": _zip, "enumerate": _enumerate}
     assert set(table) == ALLOWED_BUILTINS, "ALLOWED_BUILTINS and the builtins table must agree"
@@ -251,7 +343,8 @@ def build_namespace(constants: Mapping[str, object], max_elements: int) -> dict[
         raise ValueError(f"constants must be exactly {sorted(CONSTANT_NAMES)}, got {sorted(constants)}")
     values = {k: types.MappingProxyType(dict(v)) if isinstance(v, Mapping) else v for k, v in constants.items()}
     guards = {"_sandbox_cond": _cond, "_sandbox_loop": _loop, "_sandbox_in": _in, "_sandbox_operand": _operand,
-              "_sandbox_mod": _mod, "_sandbox_setitem": _setitem}
+              "_sandbox_mod": _mod, "_sandbox_setitem": _setitem, "_sandbox_index": _index, "_sandbox_slice": slice,
+              "_sandbox_mul": _mul, "_sandbox_pow": _pow, "_sandbox_lshift": _lshift, "_sandbox_capped": _capped}
     return {"__builtins__": {"__import__": _internal_import}, **_builtins(), "torch": _torch_namespace(max_elements),
             "math": _math_namespace(), **values, **guards}
 
@@ -276,9 +369,14 @@ def load_function(code: str, constants: Mapping[str, object], max_elements: int)
     except Exception as error:  # any failure of the code is a reason for the LLM
         raise SandboxError(describe_exception(error, "the module level")) from None
     for name in set(namespace) - before - {FUNCTION_NAME, "__doc__"}:
-        if type(namespace[name]) not in (int, float, bool, str):
-            raise SandboxError(f"module-level name {name!r} holds a {type(namespace[name]).__name__}; outside "
+        value = namespace[name]
+        if type(value) not in (int, float, bool, str):
+            raise SandboxError(f"module-level name {name!r} holds a {type(value).__name__}; outside "
                                f"{FUNCTION_NAME} names may hold numbers only (build tensors inside it)")
+        if (type(value) is str and len(value) > MAX_CONSTANT_CHARS) or (type(value) is int
+                                                                      and value.bit_length() > 64):
+            raise SandboxError(f"module-level name {name!r} holds a value too large (strings up to "
+                               f"{MAX_CONSTANT_CHARS} characters, integers up to 64 bits)")
     return namespace[FUNCTION_NAME]  # type: ignore[return-value]
 
 
@@ -293,7 +391,9 @@ def describe_exception(error: BaseException, where: str = FUNCTION_NAME) -> str:
 def check_output(output: object, num_envs: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """The total ``(N,)`` and components (each ``(N,)``) of a ``compute_reward`` result, all finite.
 
-    ``output`` is a floating tensor ``(N,)``, or a pair of one and a dict ``{name: (N,) tensor}``.
+    ``output`` is a floating tensor ``(N,)``, or a pair of one and a dict ``{name: (N,) tensor}``
+    (at most ``MAX_COMPONENTS`` names of at most ``MAX_NAME_CHARS`` characters); every value is
+    finite and within ``MAX_ABS_REWARD``.
 
     Raises:
         SandboxError: one reason for the first thing wrong.
@@ -309,18 +409,22 @@ def check_output(output: object, num_envs: int) -> tuple[torch.Tensor, dict[str,
             raise SandboxError(f"{len(components)} components; at most {MAX_COMPONENTS}")
     _check_term("the total", total, num_envs, None)
     for name, value in components.items():
-        if not isinstance(name, str) or not name:
-            raise SandboxError(f"component names must be non-empty strings, got {name!r}"[:200])
+        if not isinstance(name, str) or not name or len(name) > MAX_NAME_CHARS:
+            raise SandboxError(f"component names must be strings of 1 to {MAX_NAME_CHARS} characters, got "
+                               f"{name!r}"[:200])
         _check_term(f"component {name!r}", value, num_envs, total)
-    values = torch.stack([total, *components.values()]) if components else total
-    if math.isfinite(float(values.sum())):  # a finite sum has no nan or inf in it: one reduction, no isfinite
+    values = torch.stack([total, *components.values()]) if components else total.unsqueeze(0)
+    if float(values.abs().amax()) <= MAX_ABS_REWARD:  # one reduction: nan and inf fail the test too
         return total, components
-    finite = torch.isfinite(values)  # a sum may also overflow: look at each value
-    if not bool(finite.all()):
-        for name, row in zip(["the total", *(f"component {n!r}" for n in components)], finite.view(-1, num_envs)):
-            if not bool(row.all()):
-                bad = int((~row).sum())
-                raise SandboxError(f"{name} has non-finite values (nan or inf) in {bad} of {num_envs} environments")
+    labels = ["the total", *(f"component {n!r}" for n in components)]
+    for name, row in zip(labels, values.view(-1, num_envs)):
+        finite = torch.isfinite(row)
+        if not bool(finite.all()):
+            bad = int((~finite).sum())
+            raise SandboxError(f"{name} has non-finite values (nan or inf) in {bad} of {num_envs} environments")
+        if float(row.abs().amax()) > MAX_ABS_REWARD:
+            raise SandboxError(f"{name} reaches {float(row.abs().amax()):.3g} in magnitude; rewards must stay within "
+                               f"|r| <= {MAX_ABS_REWARD:g} (scale the terms with temperatures)")
     return total, components
 
 

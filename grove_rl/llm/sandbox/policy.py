@@ -142,7 +142,10 @@ _ALLOWED_NODES: tuple[type, ...] = (
 
 #: The names the rewritten code calls (provided by namespace.py, unwritable by reward code).
 GUARD_NAMES = ("_sandbox_cond", "_sandbox_loop", "_sandbox_in", "_sandbox_operand", "_sandbox_mod",
-               "_sandbox_setitem")
+               "_sandbox_setitem", "_sandbox_index", "_sandbox_slice", "_sandbox_mul", "_sandbox_pow",
+               "_sandbox_lshift", "_sandbox_capped")
+#: Decorators LLMs write by habit that change nothing here; dropped unrun (any other is refused).
+DROPPED_DECORATORS = frozenset({"torch.jit.script"})
 
 
 def _refuse(node: ast.AST | None, reason: str) -> SandboxError:
@@ -222,6 +225,9 @@ class _Checker(ast.NodeVisitor):
     def visit_Attribute(self, node: ast.Attribute) -> None:
         if isinstance(node.ctx, ast.Store):
             raise _refuse(node, "assigning to an attribute is not allowed")
+        builtin_call = isinstance(node.value, ast.Call) and isinstance(node.value.func, ast.Name)
+        if builtin_call:
+            self.visit(node.value)  # __import__("os").system, open(p).write: the call is refused, by its name
         if node.attr.startswith("_"):
             raise _refuse(node, f"the attribute {node.attr!r} is not allowed (names beginning with '_' are refused)")
         path = _dotted(node)
@@ -261,6 +267,8 @@ class _Checker(ast.NodeVisitor):
                                     "refused)")
             if keyword.arg == "out":
                 raise _refuse(node, "out= is not allowed: results are new tensors, never written into others")
+            if keyword.arg == "inplace":
+                raise _refuse(node, "inplace= is not allowed: tensors are never changed in place")
         self.generic_visit(node)
 
     def visit_Assign(self, node: ast.Assign) -> None:
@@ -357,8 +365,8 @@ def _signature_error(node: ast.FunctionDef) -> str | None:
             or names != PARAMETERS):
         got = ast.unparse(args)
         return f"the signature must be exactly def {wanted}; got def {FUNCTION_NAME}({got})"
-    if node.decorator_list:
-        return f"decorators are not allowed on {FUNCTION_NAME}"
+    if any(_dotted(d) not in DROPPED_DECORATORS for d in node.decorator_list):
+        return f"decorators are not allowed on {FUNCTION_NAME} (only @torch.jit.script, which is dropped)"
     return None
 
 
@@ -413,7 +421,7 @@ def _check(tree: ast.Module) -> None:
     function = named[0]
     if isinstance(function, ast.AsyncFunctionDef):
         raise _refuse(function, f"{FUNCTION_NAME} must be a plain def, not async")
-    if (reason := _signature_error(function)) is not None:
+    if (reason := _signature_error(function)) is not None and not reason.startswith("decorators"):
         raise _refuse(function, reason)
     top = [s for s in body if s is not function]
     for statement in top:
@@ -431,6 +439,8 @@ def _check(tree: ast.Module) -> None:
         checker.visit(statement)
     if not any(isinstance(n, ast.Return) for n in ast.walk(function)):
         raise _refuse(function, f"{FUNCTION_NAME} never returns: return the total (N,) and a dict of components")
+    if reason is not None:  # a decorator: refused after the body, whose mistakes say more
+        raise _refuse(function, reason)
 
 
 def _guard(name: str, *args: ast.expr) -> ast.Call:
@@ -448,6 +458,7 @@ class _Rewriter(ast.NodeTransformer):
         for arg in node.args.args:
             arg.annotation = None
         node.returns = None
+        node.decorator_list = []  # only DROPPED_DECORATORS got past the check
         self.generic_visit(node)
         return node
 
@@ -463,7 +474,7 @@ class _Rewriter(ast.NodeTransformer):
         self.generic_visit(node)
         target = node.targets[0]
         if isinstance(target, ast.Subscript):
-            call = _guard("_sandbox_setitem", target.value, target.slice, node.value)
+            call = _guard("_sandbox_setitem", target.value, _slice_value(target.slice), node.value)
             return ast.copy_location(ast.Expr(value=call), node)
         return node
 
@@ -514,7 +525,41 @@ class _Rewriter(ast.NodeTransformer):
         self.generic_visit(node)
         if isinstance(node.op, ast.Mod) and not _is_constant(node.left):
             return _guard("_sandbox_mod", node.left, node.right)
+        guard = _BINOP_GUARDS.get(type(node.op))
+        if guard is not None and not (_is_number(node.left) and _is_number(node.right) and guard == "_sandbox_mul"):
+            return ast.copy_location(_guard(guard, node.left, node.right), node)
         return node
+
+    def visit_Subscript(self, node: ast.Subscript) -> ast.expr:
+        self.generic_visit(node)
+        if not isinstance(node.ctx, ast.Load):
+            return node
+        return ast.copy_location(_guard("_sandbox_index", node.value, _slice_value(node.slice)), node)
+
+    def visit_Starred(self, node: ast.Starred) -> ast.Starred:
+        self.generic_visit(node)
+        if isinstance(node.ctx, ast.Load):
+            node.value = _guard("_sandbox_capped", node.value)
+        return node
+
+
+#: Operators whose Python-number results can grow without bound, and their guards.
+_BINOP_GUARDS = {ast.Mult: "_sandbox_mul", ast.Pow: "_sandbox_pow", ast.LShift: "_sandbox_lshift"}
+
+
+def _is_number(node: ast.expr) -> bool:
+    """A literal int or float (signed included)."""
+    return _is_constant(node) and isinstance(getattr(node, "operand", node).value, (int, float))
+
+
+def _slice_value(node: ast.expr) -> ast.expr:
+    """A subscript's key as an expression: ``a:b:c`` becomes ``_sandbox_slice(a, b, c)``, also inside a tuple."""
+    if isinstance(node, ast.Slice):
+        none = ast.Constant(value=None)
+        return _guard("_sandbox_slice", node.lower or none, node.upper or none, node.step or none)
+    if isinstance(node, ast.Tuple):
+        return ast.Tuple(elts=[_slice_value(e) for e in node.elts], ctx=ast.Load())
+    return node
 
 
 def checked_module(code: str) -> ast.Module:

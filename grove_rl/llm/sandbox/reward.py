@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 
 import torch
 
 from grove_rl.envs.body_state import BodyState
 from grove_rl.llm.api import PARAMETERS, RewardConstants, reward_arguments
+from grove_rl.llm.sandbox.calls import RewardProcess
 from grove_rl.llm.sandbox.dryrun import DryRunLimits, DryRunReport, dry_run
-from grove_rl.llm.sandbox.namespace import check_output, describe_exception, load_function
 from grove_rl.llm.sandbox.policy import SandboxError, check_code
 
 Shapes = tuple[torch.Size, ...]
@@ -24,13 +24,16 @@ class SandboxedReward:
 
     ``reward(state, action)`` is the total ``(N,)``; ``evaluate`` gives the total and the
     components (a dict, empty when the code returns a bare tensor) from one call;
-    ``components`` only the dict. Every call checks the result (shape ``(N,)``, floating, the
-    total's device and dtype, finite: a few microseconds); a batch of a shape not seen before is
-    first dry-run in a child process (the same limits), so every shape the code ever runs on has
-    passed one. The first failure (an exception in the code, a wrong or non-finite result, a new
-    shape refused) raises ``RewardFailure`` and is kept in ``failure``: every later call raises it
-    again at once, so a trainer catches it once, keeps its last good reward and sends the reason
-    back to the LLM.
+    ``components`` only the dict. Every call runs in the reward's own process (``calls.py``:
+    a copy of the arguments, the dry run's memory limit, ``limits.call_seconds`` per call) and
+    its result is checked there and again here (shape ``(N,)``, floating, finite, within
+    ``MAX_ABS_REWARD``); the result comes back on the arguments' device, as float32 (float64
+    when the code returns float64). A batch of a shape not seen before is first dry-run (the same
+    limits), so every shape the code ever runs on has passed one. The first failure (an
+    exception in the code, a wrong, non-finite or too large result, a call past its time or
+    memory, a new shape refused) raises ``RewardFailure`` and is kept in ``failure``: every later
+    call raises it again at once, so a trainer catches it once, keeps its last good reward and
+    sends the reason back to the LLM.
 
     Attributes:
         code: the source as given.
@@ -41,15 +44,14 @@ class SandboxedReward:
         calls: how many calls succeeded.
     """
 
-    def __init__(self, code: str, constants: RewardConstants, limits: DryRunLimits, report: DryRunReport,
-                 function: Callable[..., object]) -> None:
+    def __init__(self, code: str, constants: RewardConstants, limits: DryRunLimits, report: DryRunReport) -> None:
         self.code = code
         self.constants = constants
         self.limits = limits
         self.report = report
         self.failure: str | None = None
         self.calls = 0
-        self._function = function
+        self._process = RewardProcess(code, _plain_constants(constants), limits)
         self._shapes: set[Shapes] = {tuple(torch.Size(s) for s in report.shapes)}
 
     @property
@@ -80,15 +82,19 @@ class SandboxedReward:
         shapes = tuple(arguments[name].shape for name in PARAMETERS)
         if shapes not in self._shapes:
             self._dry_run_shape(arguments, shapes)
+        num_envs, device = shapes[0][0], arguments["pos"].device
+        arrays = {name: arguments[name].detach().to("cpu").contiguous().numpy() for name in PARAMETERS}
         try:
-            output = self._function(**arguments)
-            total, components = check_output(output, shapes[0][0])
+            values, names = self._process.call(arrays, num_envs)
         except SandboxError as error:
             raise self._fail(error.reason) from None
-        except Exception as error:  # any failure of the code is reported, never hidden
-            raise self._fail(describe_exception(error)) from None
+        rows = torch.from_numpy(values).to(device)
         self.calls += 1
-        return total, components
+        return rows[0], dict(zip(names, rows[1:]))
+
+    def close(self) -> None:
+        """End the reward's process (a later call starts a new one)."""
+        self._process.close()
 
     def _dry_run_shape(self, arguments: Mapping[str, torch.Tensor], shapes: Shapes) -> None:
         """Dry-run the code on this call's own arguments, a batch shape it has not run on yet."""
@@ -99,8 +105,9 @@ class SandboxedReward:
         self._shapes.add(shapes)
 
     def _fail(self, reason: str) -> RewardFailure:
-        """Remember the first failure; the exception to raise."""
+        """Remember the first failure, end the process; the exception to raise."""
         self.failure = f"call {self.calls + 1}: {reason}"
+        self._process.close()
         return RewardFailure(self.failure)
 
     def __repr__(self) -> str:
@@ -134,5 +141,9 @@ def compile_reward(code: str, constants: RewardConstants, sample_args: Mapping[s
     check_code(code)  # quick refusals without a child process
     ordered = {name: sample_args[name] for name in PARAMETERS}
     report = dry_run(code, constants.as_names(), ordered, limits)
-    function = load_function(code, constants.as_names(), limits.max_elements)
-    return SandboxedReward(code, constants, limits, report, function)
+    return SandboxedReward(code, constants, limits, report)
+
+
+def _plain_constants(constants: RewardConstants) -> dict[str, object]:
+    """The constants as plain data (``BODY`` a dict), for the reward's process."""
+    return {k: dict(v) if isinstance(v, Mapping) else v for k, v in constants.as_names().items()}

@@ -6,10 +6,12 @@ on its original stdout with a length-prefixed JSON object (never a pickle: what 
 computed next to untrusted code, so it is parsed as data only). fd 1 itself is pointed at
 stderr, so nothing but the worker writes to the parent's pipe.
 
-Per request it forks a child that sets its kernel limits, builds the reward, calls it once,
+A dry-run request forks a child that sets its kernel limits, builds the reward, calls it once,
 checks the result and writes JSON to a pipe; the worker waits at most ``seconds`` and kills it.
-Children of this worker start in milliseconds because torch is already imported; the worker
-itself never runs reward code.
+A serve request (``"serve"`` holding a Unix socket path) forks a persistent child for one
+reward's later calls (``serve.py``: the same limits, each call under its own alarm) and answers
+at once with the child's pid. Children of this worker start in milliseconds because torch is
+already imported; the worker itself never runs reward code.
 """
 
 from __future__ import annotations
@@ -63,17 +65,19 @@ def _status_kib(key: str) -> int:
     return 0
 
 
-def _limit_self(seconds: float, memory_bytes: int) -> None:
-    """Address space: what the child has plus ``memory_bytes``; CPU time; no file writes, no core dumps."""
+def limit_self(seconds: float | None, memory_bytes: int) -> None:
+    """Address space: what the child has plus ``memory_bytes``; CPU time (None: unlimited, for a
+    persistent child whose calls each have an alarm); no file writes, no core dumps."""
     address_space = _status_kib("VmSize") * 1024 + memory_bytes
     resource.setrlimit(resource.RLIMIT_AS, (address_space, address_space))
-    cpu = math.ceil(seconds) + 1
-    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 1))
+    if seconds is not None:
+        cpu = math.ceil(seconds) + 1
+        resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 1))
     resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
 
 
-def _is_out_of_memory(error: BaseException) -> bool:
+def is_out_of_memory(error: BaseException) -> bool:
     """An allocation refused by the address-space limit (Python's or torch's allocator)."""
     text = str(error)
     return isinstance(error, MemoryError) or (
@@ -82,8 +86,8 @@ def _is_out_of_memory(error: BaseException) -> bool:
 
 def _run(request: dict) -> dict:
     """In the child: build and call the reward once; the JSON-able answer."""
-    seconds, memory_bytes, max_elements = request["limits"]
-    _limit_self(seconds, memory_bytes)
+    seconds, memory_bytes, max_elements, call_seconds = request["limits"]
+    limit_self(seconds, memory_bytes)
     torch.set_num_threads(1)
     warnings.simplefilter("ignore")
     start_peak = _status_kib("VmHWM") * 1024
@@ -99,16 +103,20 @@ def _run(request: dict) -> dict:
     except SandboxError as error:
         return {"status": "refused", "reason": error.reason}
     except BaseException as error:  # whatever the code did is a reason for the LLM
-        if _is_out_of_memory(error):
+        if is_out_of_memory(error):
             return {"status": "refused", "reason": f"the dry run ran out of its memory budget "
                                                    f"({memory_bytes / 2**30:.3g} GiB): {describe_exception(error)}"}
         return {"status": "refused", "reason": describe_exception(error)}
     peak = max(0, _status_kib("VmHWM") * 1024 - start_peak)
+    if elapsed > call_seconds:
+        return {"status": "refused", "reason": f"one call took {elapsed:.3g} s; a reward call may take at most "
+                                               f"{call_seconds:g} s (it runs at every environment step): use "
+                                               "whole-batch tensor operations instead of Python loops"}
     return {"status": "ok", "seconds": elapsed, "peak_memory_bytes": peak,
             "shapes": [list(a.shape) for a in arrays.values()], "means": means}
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Ask Linux to kill this child if the worker dies first (``PR_SET_PDEATHSIG``); elsewhere its CPU limit ends it."""
     try:
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
@@ -116,14 +124,48 @@ def _die_with_parent() -> None:
         pass
 
 
+def _start_server(request: dict, answers_fd: int) -> dict:
+    """Fork the persistent child of one reward (``serve.py``); the answer holds its pid."""
+    from grove_rl.llm.sandbox.serve import serve
+
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        code = 1
+        try:
+            os.close(answers_fd)  # only the worker answers the trainer's requests
+            os.close(0)
+            die_with_parent()
+            serve(request)
+            code = 0
+        finally:
+            os._exit(code)
+    _SERVERS.add(pid)
+    return {"status": "ok", "pid": pid}
+
+
+#: The pids of the persistent children not yet reaped.
+_SERVERS: set[int] = set()
+
+
+def _reap_servers() -> None:
+    """Collect the persistent children that ended (so none stays a zombie)."""
+    for pid in list(_SERVERS):
+        try:
+            done, _ = os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            done = pid
+        if done:
+            _SERVERS.discard(pid)
+
+
 def _serve(request: dict) -> dict:
     """Fork a child for ``request``, wait for its answer at most the time limit, kill it if need be."""
-    seconds, memory_bytes, _ = request["limits"]
+    seconds, memory_bytes, _, _ = request["limits"]
     read_end, write_end = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child
         os.close(read_end)
-        _die_with_parent()
+        die_with_parent()
         try:
             answer = json.dumps(_run(request)).encode()
         except BaseException as error:  # even a failure to answer is an answer
@@ -166,7 +208,10 @@ def main() -> None:
     os.dup2(2, 1)  # stray writes to fd 1 (by torch, by a child) go to stderr, never into the answers
     write_message(answers, b"ready")
     while (data := read_message(requests)) is not None:
-        write_message(answers, json.dumps(_serve(pickle.loads(data))).encode())
+        _reap_servers()
+        request = pickle.loads(data)  # from the trusted trainer
+        answer = _start_server(request, answers.fileno()) if "serve" in request else _serve(request)
+        write_message(answers, json.dumps(answer).encode())
 
 
 if __name__ == "__main__":
