@@ -331,3 +331,34 @@ def test_config_from_the_environment(monkeypatch):
     for bad in (dict(temperature=3.0), dict(samples=0), dict(timeout_s=0), dict(max_attempts=0)):
         with pytest.raises(ValueError, match=f"LLM config {next(iter(bad))}"):
             LLMConfig.from_env(**bad)
+
+
+# ---- one deadline per request, the cache and corrections (issue 23) -----------------------------------
+
+def test_a_slow_trickle_is_cut_at_the_total_deadline_and_retried():
+    """Headers at once, then one byte every 0.1 s: each read is quick, the request is not."""
+    with scripted_server([Reply(content=fenced(GOOD), trickle_s=0.1), fenced(GOOD)]) as server:
+        llm = writer(server, timeout_s=1.0)
+        start = time.monotonic()
+        assert llm.generate("raise both arms", "humanoid15") == GOOD
+        elapsed = time.monotonic() - start
+    assert len(server.requests) == 2 and 1.0 <= elapsed < 2.0
+    assert llm.last_retries == ["timed out after 1 s (the whole request)"]
+    with scripted_server([Reply(content=fenced(GOOD), trickle_s=0.1)] * 2) as server:
+        start = time.monotonic()
+        with pytest.raises(LLMError, match=r"attempt 1: timed out after 0.5 s \(the whole request\); attempt 2"):
+            writer(server, timeout_s=0.5, max_attempts=2).generate("raise both arms", "humanoid15")
+        assert time.monotonic() - start < 1.6
+
+
+def test_a_correction_never_gets_the_code_it_corrects_from_the_cache(tmp_path):
+    fixed = GOOD.replace("0.2", "0.3")
+    with scripted_server([fenced(BROKEN), fenced(BROKEN), fenced(fixed)]) as server:
+        llm = writer(server, tmp_path)
+        first = llm.generate("raise both arms", "humanoid15", "it returns a scalar", BROKEN)
+        assert first == BROKEN and len(server.requests) == 1  # the LLM gave the same code again
+        assert llm.generate("raise both arms", "humanoid15", "it returns a scalar", BROKEN) == BROKEN
+        assert len(server.requests) == 2  # the cached answer is the code corrected: asked anew
+        assert llm.generate("raise both arms", "humanoid15", "it returns a scalar", BROKEN) == fixed
+        assert llm.generate("raise both arms", "humanoid15", "it returns a scalar", BROKEN) == fixed
+        assert len(server.requests) == 3  # a cached answer that differs is a hit

@@ -133,3 +133,42 @@ def test_the_loop_regenerates_by_the_rule_sends_refusals_back_and_keeps_the_last
     assert failed["status"] == "llm_failed" and failed["in_use"] == "previous R_L" and "500" in failed["reasons"][0]
     assert reward.llm.code == accepted["new_code"] and len(requests) == 4
     env.close()
+
+
+def test_the_cool_down_counts_environment_steps():
+    """--rdp-cooldown-steps counts environment steps: a vector step of 64 environments is 64 of them."""
+    rule = DropRule(drops=8, threshold=0.1, cooldown=1000)
+    fired = [i for i, f in enumerate(falling(0.0, 40, by=0.001)) if rule.update(f, steps=64)]
+    assert fired == [8, 24]  # 16 vector steps = 1024 environment steps after the first firing (8 would be 512)
+
+
+def test_the_loop_counts_global_steps_and_every_attempts_reason_is_kept():
+    from grove_rl.rdp import request_reward
+
+    semantic = ScriptedF(falling(0.0, 40, by=0.001))
+    reward = GroveReward(semantic)
+    asked = []
+
+    def ask(feedback, previous):
+        asked.append(feedback)
+        return "code"
+
+    ask.retries = lambda: ["timed out after 1 s (the whole request)"]
+    loop = RewardDesignLoop(reward, ask, lambda code: (_ for _ in ()).throw(SandboxError("line 1: refused")),
+                            "raise both arms", RDPOptions(cooldown_steps=1000, attempts=2), (SandboxError,))
+    env = make_vector_env("humanoid15", 2, nthread=0)
+    env.reset(seed=0)
+    state, action = env.body_state(), torch.zeros(2, env.model.nu)
+    env.close()
+    for step in range(40):
+        reward(state, action)
+        loop.on_step((step + 1) * 64)
+    assert [e["global_step"] for e in reward.events] == [9 * 64, 25 * 64]
+    event = reward.events[0]
+    assert event["status"] == "refused" and event["reasons"] == [
+        "LLM request retried: timed out after 1 s (the whole request)", "line 1: refused",
+        "LLM request retried: timed out after 1 s (the whole request)", "line 1: refused"]
+    assert "(try 1 of 2)" in asked[1]
+    _, outcome = request_reward(ask, lambda code: code, None, None, 2, (SandboxError,))
+    assert outcome["status"] == "accepted" and outcome["reasons"] == [
+        "LLM request retried: timed out after 1 s (the whole request)"]

@@ -276,6 +276,8 @@ def test_grove_train_runs_a_reward_file_without_an_llm_and_refuses_bad_flag_sets
         (["--reward", "semantic", "--pose2clip", str(fitted_pose2clip), "--instruction", "x", "--vlm-baseline", "y"],
          "for --rv render with a text target"),
         (["--reward", "vlm"], "--reward 'vlm': expected one of ('expert', 'grove', 'semantic', 'llm')"),
+        (["--reward", "semantic", "--pose2clip", "nope/ckpt", "--goal-pose", "arms_raised"],
+         "--pose2clip nope/ckpt: no such directory (a Hugging Face Hub checkpoint is asked for as hf:owner/name)"),
     ]
     for flags, message in cases:
         assert main(["train", *common, *flags, "-o", str(tmp_path / "bad")]) == 2, flags
@@ -349,3 +351,25 @@ def test_the_grove_command_picks_headless_gl_before_mujoco_loads():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["osmesa", "mujoco.osmesa"]
+
+
+def test_llm_only_without_accepted_code_stops_before_training_and_semantic_records_its_kind(fitted_pose2clip,
+                                                                                           tmp_path, capsys):
+    """Issue 23: --reward llm whose LLM never gives code is exit 2 (R_V only feeds F there); config.json's kind."""
+    from llm_server import scripted_server
+
+    from grove_rl.cli import main
+
+    common = ["--env", "humanoid15_held", "--total-steps", "128", "--num-envs", "8", "--num-steps", "16",
+              "--no-progress", "--pose2clip", str(fitted_pose2clip)]
+    with scripted_server(["I cannot write rewards."] * 2) as server:
+        code = main(["train", "--reward", "llm", "--instruction", "raise both arms", "--llm", "m", "--llm-base-url",
+                     server.base_url, "--llm-cache-dir", str(tmp_path / "cache"), "--llm-max-attempts", "1",
+                     "--goal-pose", "arms_raised", *common, "-o", str(tmp_path / "none")])
+    err = capsys.readouterr().err
+    assert code == 2 and "the LLM gave no usable reward code (llm_failed)" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "none" / "progress.csv").exists()
+    assert main(["train", "--reward", "semantic", "--goal-pose", "arms_raised", *common,
+                 "-o", str(tmp_path / "semantic")]) == 0
+    setup = json.loads((tmp_path / "semantic" / "config.json").read_text())["reward_setup"]
+    assert setup["reward"] == "semantic" and setup["llm_code"] is None
