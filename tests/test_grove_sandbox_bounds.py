@@ -281,3 +281,38 @@ def test_the_per_call_cost_is_small(batch, constants):
         reward(state, zero)
     per_call = (time.perf_counter() - started) / 50
     assert per_call < 0.02 and math.isfinite(per_call)
+
+
+# ---------------------------------------------------------------- 5. messages
+
+PAPER_LISTING = """
+@torch.jit.script
+def compute_reward(pos, quat, lin_vel, ang_vel, qpos, qvel, action):
+    left_hand = pos[:, SMPL_BONE_ORDER_NAMES.index("L_Hand"), 2]
+    head = pos[:, SMPL_BONE_ORDER_NAMES.index("Head"), 2]
+    temperature = 0.1
+    return torch.exp((left_hand - head) / temperature), {}
+"""
+
+
+@pytest.mark.parametrize("code, reason", [
+    (body("__import__('os').system('true')\nreturn pos[:, 0, 0]"), "the name '__import__' is not allowed"),
+    (body("open('/tmp/x', 'w').write('x')\nreturn pos[:, 0, 0]"), "'open' is not allowed"),
+    (PAPER_LISTING, "line 4: the name 'SMPL_BONE_ORDER_NAMES' is not defined"),
+    (PAPER_LISTING.replace("SMPL_BONE_ORDER_NAMES.index(\"L_Hand\")", "BODY['left_hand']")
+     .replace("SMPL_BONE_ORDER_NAMES.index(\"Head\")", "BODY['head']").replace("torch.jit.script", "torch.no_grad"),
+     "decorators are not allowed on compute_reward (only @torch.jit.script, which is dropped)"),
+])
+def test_refusals_name_the_builtin_and_the_unknown_name_first(code, reason):
+    with pytest.raises(SandboxError) as refusal:
+        check_code(code)
+    assert reason in refusal.value.reason, refusal.value.reason
+
+
+def test_the_paper_listing_with_body_names_runs_with_its_decorator_dropped(batch, constants):
+    state, zero, _ = batch
+    code = (PAPER_LISTING.replace("SMPL_BONE_ORDER_NAMES.index(\"L_Hand\")", "BODY['left_hand']")
+            .replace("SMPL_BONE_ORDER_NAMES.index(\"Head\")", "BODY['head']"))
+    reward = compile_reward(code, constants, reward_arguments(state, zero))
+    head, hand = constants.body_index["head"], constants.body_index["left_hand"]
+    assert torch.allclose(reward(state, zero), torch.exp((state.pos[:, hand, 2] - state.pos[:, head, 2]) / 0.1))

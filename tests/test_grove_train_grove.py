@@ -224,6 +224,8 @@ def test_grove_train_end_to_end_with_the_loopback_llm_and_a_refusal_it_survives(
     printed = capsys.readouterr()
     assert code == 0, printed.err
     assert requests == 4  # bounded: one initial request and its correction, one regeneration of two tries
+    assert "first R_L from the LLM at step 0: accepted" in printed.err  # every event said on the console
+    assert "RDP regeneration at step" in printed.err and ": refused, in use: previous R_L; reasons: " in printed.err
     assert "R_L: from the LLM" in printed.out and "RDP on" in printed.out and "R_V: pose2clip, pose: key/arms_raised" \
         in printed.out
     events = [json.loads(line) for line in (out / "reward_events.jsonl").read_text().splitlines()]

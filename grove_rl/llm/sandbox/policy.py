@@ -225,9 +225,11 @@ class _Checker(ast.NodeVisitor):
     def visit_Attribute(self, node: ast.Attribute) -> None:
         if isinstance(node.ctx, ast.Store):
             raise _refuse(node, "assigning to an attribute is not allowed")
-        builtin_call = isinstance(node.value, ast.Call) and isinstance(node.value.func, ast.Name)
-        if builtin_call:
-            self.visit(node.value)  # __import__("os").system, open(p).write: the call is refused, by its name
+        value = node.value
+        name_first = (isinstance(value, ast.Call) and isinstance(value.func, ast.Name)) or (
+            isinstance(value, ast.Name) and value.id not in ("torch", "math"))
+        if name_first:  # __import__("os").system, open(p).write, UNKNOWN.index: the name says more than the attribute
+            self.visit(value)
         if node.attr.startswith("_"):
             raise _refuse(node, f"the attribute {node.attr!r} is not allowed (names beginning with '_' are refused)")
         path = _dotted(node)
