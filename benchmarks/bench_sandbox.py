@@ -6,9 +6,11 @@ ops on body positions, temperature variables, a dict of components), three ways:
 
 - plain: the code ``exec``-ed as ordinary Python with real torch and math (the naive way, no
   protection; done here only because the code is the benchmarks' own);
-- restricted: the function the sandbox compiled (checked source, restricted namespace);
-- checked: ``SandboxedReward.evaluate_arguments``, the call training makes (the restricted
-  function plus the per-call output check: shape, dtype, finite values).
+- restricted: the function as the sandbox builds it (checked and rewritten source with its guards,
+  restricted namespace), called in this process (``load_function``: only the benchmark does that);
+- checked: ``SandboxedReward.evaluate_arguments``, the call training makes: the arguments copied to
+  the reward's own process, the restricted function called there under its memory limit and
+  alarm, the output checked there (shape, dtype, finite, bounded) and again here, the values back.
 
 The three alternate in ``--rounds`` rounds of ``--calls`` calls and the best round of each is
 kept, so other processes' load falls on all alike.
@@ -34,6 +36,7 @@ from bench_grove import R_L_CODE  # noqa: E402  (the paper-style R_L that bench_
 from grove_rl.factory import make_vector_env  # noqa: E402
 from grove_rl.llm.api import constants_for, reward_arguments  # noqa: E402
 from grove_rl.llm.sandbox import compile_reward  # noqa: E402
+from grove_rl.llm.sandbox.namespace import load_function  # noqa: E402
 
 SMOKE = {"num_envs": 8, "rounds": 3, "calls": 10}
 
@@ -69,7 +72,8 @@ def main() -> None:
     namespace = {"torch": torch, "math": math, **constants.as_names()}
     exec(R_L_CODE, namespace)  # the naive way: this script's own code, run unprotected
     plain = namespace["compute_reward"]
-    variants = {"plain": lambda: plain(**arguments), "restricted": lambda: reward._function(**arguments),
+    restricted = load_function(R_L_CODE, constants.as_names(), reward.limits.max_elements)  # our own code
+    variants = {"plain": lambda: plain(**arguments), "restricted": lambda: restricted(**arguments),
                 "checked": lambda: reward.evaluate_arguments(arguments)}
     best = best_microseconds(variants, args.rounds, args.calls)
     print(f"per call on {args.num_envs} states (best of {args.rounds} rounds of {args.calls} calls):")

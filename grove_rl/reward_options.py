@@ -70,7 +70,8 @@ class RDPOptions:
     threshold: Annotated[float, _flat("rdp_threshold")] = 0.1
     """a regeneration fires only when the last F is below this"""
     cooldown_steps: Annotated[int, _flat("rdp_cooldown_steps")] = 1000
-    """environment steps after a regeneration before the next may fire (the new reward needs time to act)"""
+    """environment steps (the global step: N per step of N environments) after a regeneration before the next may
+    fire (the new reward needs time to act)"""
     attempts: Annotated[int, _flat("rdp_attempts")] = 2
     """LLM requests per regeneration: the first, then corrections with the sandbox's refusal as feedback"""
     max_regenerations: Annotated[int, _flat("rdp_max_regenerations")] = 10
@@ -93,7 +94,8 @@ class RewardArgs:
     instruction: str | None = None
     """the skill in words ("raise both arms"): R_V's text target and the LLM's instruction"""
     pose2clip: str | None = None
-    """Pose2CLIP checkpoint (a directory or a hub id) trained on an amp15 encoding: R_V without rendering"""
+    """Pose2CLIP checkpoint (a directory, or a Hugging Face Hub id as hf:owner/name) trained on an amp15 encoding:
+    R_V without rendering"""
     goal_pose: str | None = None
     """R_V's target as a pose to imitate instead of the instruction's text: a key pose name (arms_raised, ...)
     or a canonical pose file of one frame"""

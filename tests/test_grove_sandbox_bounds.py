@@ -316,3 +316,11 @@ def test_the_paper_listing_with_body_names_runs_with_its_decorator_dropped(batch
     reward = compile_reward(code, constants, reward_arguments(state, zero))
     head, hand = constants.body_index["head"], constants.body_index["left_hand"]
     assert torch.allclose(reward(state, zero), torch.exp((state.pos[:, hand, 2] - state.pos[:, head, 2]) / 0.1))
+
+
+def test_the_prompt_states_the_bounds():
+    from grove_rl.llm.prompt import build_messages
+
+    text = "\n".join(m["content"] for m in build_messages("humanoid15", "raise both arms"))
+    assert f"within |r| <= {MAX_ABS_REWARD:g}" in text and "never index with a boolean mask" in text
+    assert "at most 32 components with names of at most 64 characters" in text and "out= or inplace=" in text
