@@ -36,8 +36,8 @@ import torch
 
 from grove_rl.envs.batched import RewardFn
 from grove_rl.envs.body_state import BodyState
-from grove_rl.llm.sandbox.namespace import MAX_ABS_REWARD
 from grove_rl.reward_options import GroveOptions
+from grove_rl.rewards.bound import MAX_ABS_REWARD
 
 #: Columns every GROVE run logs per update (NaN where a term is absent).
 TERM_NAMES: tuple[str, ...] = ("r_v", "r_l", "weighted_r_v", "weighted_r_l", "alive", "action_cost")

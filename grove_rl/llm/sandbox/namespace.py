@@ -34,14 +34,13 @@ from grove_rl.llm.sandbox.policy import (
     SandboxError,
     checked_module,
 )
+from grove_rl.rewards.bound import MAX_ABS_REWARD
 
 _Tensor = torch.Tensor
 #: Most components a reward may return.
 MAX_COMPONENTS = 32
 #: Longest component name.
 MAX_NAME_CHARS = 64
-#: The bound on every value of the total and of each component: a result beyond it is refused like nan.
-MAX_ABS_REWARD = 1e4
 #: Longest string a module-level name may hold.
 MAX_CONSTANT_CHARS = 1000
 #: Largest Python integer (in bits) that ``*``, ``**`` and ``<<`` may make.
