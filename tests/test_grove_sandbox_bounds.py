@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import textwrap
 import time
 
@@ -206,13 +207,13 @@ def test_small_loops_over_tensors_and_python_sizes_still_work(batch, constants):
 
 
 def test_the_slow_loop_of_the_issue_is_refused_by_the_dry_run(batch, constants):
-    """A 300 x 1024 loop of scalar adds took 2-4 s per call in training: one call may take call_seconds."""
+    """A 300 x 1024 loop of scalar adds took 2-4 s per call in training: one call may take call_seconds
+    (here 60 x 1024 adds, about 0.15 s on a quiet machine, against 0.05 s)."""
     state, zero, _ = batch
-    code = body("x = 0.0\nfor i in range(300):\n    for j in range(1024):\n        x = x + 1.0\n"
-                "y = pos[:, 0, 2]\nfor i in range(1024):\n    for j in range(40):\n        y = torch.sin(y)\n"
-                "return y * 0.0 + x * 0.0")
-    with pytest.raises(SandboxError, match=r"one call took .* s; a reward call may take at most 0.3 s"):
-        compile_reward(code, constants, reward_arguments(state, zero), limits=LIMITS)
+    code = body("x = pos[:, 0, 2]\nfor i in range(60):\n    for j in range(1024):\n        x = x + 0.0\nreturn x")
+    with pytest.raises(SandboxError, match=r"one call took .* s; a reward call may take at most 0.05 s"):
+        compile_reward(code, constants, reward_arguments(state, zero),
+                       limits=DryRunLimits(seconds=20.0, memory_bytes=512 << 20, call_seconds=0.05))
 
 
 # ---------------------------------------------------------------- 4. every later call bounded in its own process
@@ -324,3 +325,32 @@ def test_the_prompt_states_the_bounds():
     text = "\n".join(m["content"] for m in build_messages("humanoid15", "raise both arms"))
     assert f"within |r| <= {MAX_ABS_REWARD:g}" in text and "never index with a boolean mask" in text
     assert "at most 32 components with names of at most 64 characters" in text and "out= or inplace=" in text
+
+
+@pytest.mark.parametrize("message, reason", [
+    (b"\x00", "malformed answer"),
+    (b"\xff\xff\xff\x7f{}", "malformed answer (header too long)"),
+    (b"\x02\x00\x00\x00{}", "malformed answer (no status)"),
+    (b"\x10\x00\x00\x00{\"status\": \"ok\"}", "malformed answer ('names')"),
+])
+def test_an_answer_from_the_reward_process_is_parsed_as_data_only(message, reason):
+    import numpy as np
+
+    from grove_rl.llm.sandbox.calls import _decode
+    from grove_rl.llm.sandbox.serve import encode_answer
+
+    with pytest.raises(SandboxError, match=re.escape(reason)):
+        _decode(message, 4)
+
+    long_names = encode_answer({"status": "ok", "names": ["x" * 65], "dtype": "float32"}, np.zeros((2, 4), "f4"))
+    with pytest.raises(SandboxError, match="bad component names"):
+        _decode(long_names, 4)
+    short = encode_answer({"status": "ok", "names": [], "dtype": "float32"}, np.zeros((1, 3), "f4"))
+    with pytest.raises(SandboxError, match="12 bytes of values"):
+        _decode(short, 4)
+    huge = encode_answer({"status": "ok", "names": [], "dtype": "float64"}, np.full((1, 4), 1e300))
+    with pytest.raises(SandboxError, match=r"exceed the bound \|r\| <= 10000"):
+        _decode(huge, 4)
+    values, names = _decode(encode_answer({"status": "ok", "names": ["a"], "dtype": "float32"},
+                                          np.ones((2, 4), "f4")), 4)
+    assert names == ["a"] and values.shape == (2, 4) and values.flags.writeable

@@ -123,8 +123,10 @@ def _decode(message: bytes | bytearray, num_envs: int) -> tuple[np.ndarray, list
             raise ValueError("header too long")
         header = json.loads(bytes(message[HEADER_LENGTH.size:HEADER_LENGTH.size + length]))
         raw = memoryview(message)[HEADER_LENGTH.size + length:]
-        if header.get("status") != "ok":
+        if header.get("status") == "failed":
             raise SandboxError(str(header.get("reason", "the call failed"))[:1000])
+        if header.get("status") != "ok":
+            raise ValueError("no status")
         names, dtype = header["names"], np.dtype({"float32": np.float32, "float64": np.float64}[header["dtype"]])
         if (not isinstance(names, list) or len(names) > MAX_COMPONENTS
                 or not all(isinstance(n, str) and 0 < len(n) <= MAX_NAME_CHARS for n in names)):
@@ -136,6 +138,8 @@ def _decode(message: bytes | bytearray, num_envs: int) -> tuple[np.ndarray, list
     except (ValueError, KeyError, TypeError, struct.error) as error:
         raise SandboxError(f"the reward's process sent a malformed answer ({error})") from None
     values = np.frombuffer(raw, dtype=dtype).reshape(1 + len(names), num_envs)
+    if not values.flags.writeable:  # a bytes message (the socket's are bytearrays): torch wants writable memory
+        values = values.copy()
     if not float(np.abs(values).max(initial=0.0)) <= MAX_ABS_REWARD:  # nan fails too
         raise SandboxError(f"the values exceed the bound |r| <= {MAX_ABS_REWARD:g} or are not finite")
     return values, names
