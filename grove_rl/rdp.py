@@ -3,8 +3,9 @@
 Every environment step, ``F`` = the mean of R_V over the parallel environments. When ``F`` has
 dropped ``drops`` times in a row (each value below the one before; 8 by default) and the last
 value is below ``threshold`` (0.1), and at least ``cooldown_steps`` environment steps (the
-global step: one vector step of N environments is N) have passed since the last regeneration, the LLM is asked for a new R_L, with feedback saying what happened (the F
-values, the instruction, the code in use and its components' means) and the code in use.
+global step: one vector step of N environments is N) have passed since the last regeneration,
+the LLM is asked for a new R_L, with feedback saying what happened (the F values, the
+instruction, the code in use and its components' means) and the code in use.
 
 The new code goes through the sandbox; a refusal goes back to the LLM as feedback for one more
 try (``attempts`` in all). Training keeps the last good R_L (or R_V alone) when every try is

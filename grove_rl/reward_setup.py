@@ -73,18 +73,18 @@ def _semantic_reward(args: RewardArgs, config: PPOConfig) -> RewardFn:
     return RenderClipReward.from_instruction(config.env, args.instruction, encoder, baseline=args.vlm_baseline, **kwargs)
 
 
+#: How ``--pose2clip`` asks for a Hugging Face Hub checkpoint.
+HUB_PREFIX = "hf:"
+
+
 def _checkpoint_name(name: str) -> str:
-    """``--pose2clip``'s value for ``from_pretrained``: an existing directory, or a Hub id given as ``hf:owner/name``."""
+    """``--pose2clip``'s value for ``from_pretrained``: an existing directory, or a Hub id as ``hf:owner/name``."""
     if name.startswith(HUB_PREFIX):
         return name[len(HUB_PREFIX):]
     if not Path(name).exists():
         raise FileNotFoundError(f"--pose2clip {name}: no such directory (a Hugging Face Hub checkpoint is asked for "
                                 f"as {HUB_PREFIX}owner/name)")
     return name
-
-
-#: How ``--pose2clip`` asks for a Hugging Face Hub checkpoint.
-HUB_PREFIX = "hf:"
 
 
 def _llm_writer(args: RewardArgs):

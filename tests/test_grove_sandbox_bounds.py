@@ -225,8 +225,8 @@ GROWS_IN_TRAINING = "m = 2 ** (action[:, :4] != 0).long().sum()\nz = torch.zeros
 
 def test_a_call_that_overruns_its_time_is_stopped_and_dropped(batch, constants):
     state, zero, moving = batch
-    code = body(GROWS_IN_TRAINING + "x = pos[:, 0, 2]\nfor i in range(min(z.shape[0], 1024)):\n    for j in range(1024):\n"
-                "        x = torch.sin(x)\nreturn x")
+    code = body(GROWS_IN_TRAINING + "x = pos[:, 0, 2]\nfor i in range(min(z.shape[0], 1024)):\n"
+                "    for j in range(1024):\n        x = torch.sin(x)\nreturn x")
     reward = compile_reward(code, constants, reward_arguments(state, zero), limits=LIMITS)
     assert reward(state, zero).shape == (4,)
     grove = GroveReward(lambda s, a: torch.zeros(s.pos.shape[0]), LLMReward(reward, code))
