@@ -218,34 +218,51 @@ def test_the_slow_loop_of_the_issue_is_refused_by_the_dry_run(batch, constants):
 
 # ---------------------------------------------------------------- 4. every later call bounded in its own process
 
-#: A 0-d integer tensor from the actions as a view's size: 1 in the dry run (zero actions), 65536 in training.
-#: (Sizes from tensor values through view/reshape are not refused; the call's own process bounds them.)
-GROWS_IN_TRAINING = "m = 2 ** (action[:, :4] != 0).long().sum()\nz = torch.zeros(65536).view(-1, m)[0]\n"
+def test_sizes_from_tensor_values_through_views_and_dims_are_refused(batch, constants):
+    state, zero, _ = batch
+    for line, reason in (("z = torch.zeros(65536).view(-1, m)", "a size or dimension taken from a tensor"),
+                         ("z = pos.sum(dim=m)", "a size or dimension taken from a tensor"),
+                         ("z = torch.reshape(pos, (m, -1))", "a size or dimension taken from a tensor"),
+                         ("z = pos.gather(m, pos.long() * 0)", "a size or dimension taken from a tensor")):
+        code = body(f"m = 2 ** (action[:, :4] != 0).long().sum()\n{line}\nreturn pos[:, 0, 2]")
+        with pytest.raises(SandboxError, match=reason):
+            compile_reward(code, constants, reward_arguments(state, zero), limits=LIMITS)
+
+
+#: A reward whose one call takes about 0.1-0.5 s: dry-run with room, then run under a tighter per-call limit,
+#: as a slower machine (or a path slower than the dry run's) would make it.
+HEAVY = body("x = pos[:, 0, 2]\nfor i in range(256):\n    for j in range(64):\n        x = torch.sin(x)\nreturn x")
 
 
 def test_a_call_that_overruns_its_time_is_stopped_and_dropped(batch, constants):
+    from grove_rl.llm.sandbox import SandboxedReward
+
     state, zero, moving = batch
-    code = body(GROWS_IN_TRAINING + "x = pos[:, 0, 2]\nfor i in range(min(z.shape[0], 1024)):\n"
-                "    for j in range(1024):\n        x = torch.sin(x)\nreturn x")
-    reward = compile_reward(code, constants, reward_arguments(state, zero), limits=LIMITS)
-    assert reward(state, zero).shape == (4,)
-    grove = GroveReward(lambda s, a: torch.zeros(s.pos.shape[0]), LLMReward(reward, code))
+    roomy = compile_reward(HEAVY, constants, reward_arguments(state, zero),
+                           limits=DryRunLimits(seconds=10.0, memory_bytes=512 << 20, call_seconds=5.0))
+    tight = DryRunLimits(seconds=10.0, memory_bytes=512 << 20, call_seconds=0.01)
+    reward = SandboxedReward(HEAVY, constants, tight, roomy.report)
+    grove = GroveReward(lambda s, a: torch.zeros(s.pos.shape[0]), LLMReward(reward, HEAVY))
     started = time.monotonic()
     total = grove(state, moving)
-    assert time.monotonic() - started < LIMITS.call_seconds + 2.0
+    assert time.monotonic() - started < tight.call_seconds + 2.0
     assert torch.equal(total, torch.zeros(4)) and grove.llm is None
-    assert "did not finish within 0.3 s" in grove.events[-1]["reason"] and grove.events[-1]["now"] == "R_V alone"
-    with pytest.raises(RewardFailure, match="call 2: compute_reward did not finish"):
+    assert "did not finish within 0.01 s" in grove.events[-1]["reason"] and grove.events[-1]["now"] == "R_V alone"
+    assert "R_L failed while training and was dropped, now R_V alone" in event_line(grove.events[-1])
+    with pytest.raises(RewardFailure, match="call 1: compute_reward did not finish"):
         reward(state, zero)  # refuses itself from then on
 
 
 def test_a_call_past_its_memory_is_a_failure_and_the_trainer_does_not_grow(batch, constants):
+    from grove_rl.llm.sandbox import SandboxedReward
+
     state, zero, moving = batch
-    code = body(GROWS_IN_TRAINING + "b = z.reshape(-1, 1) * z.reshape(1, -1)\nreturn pos[:, 0, 2] + b.sum()")
-    reward = compile_reward(code, constants, reward_arguments(state, zero), limits=LIMITS)
+    code = body("z = torch.zeros(16777216)\na = z + 1.0\nb = a * 2.0\nc = b - a\nreturn pos[:, 0, 2] + c.mean()")
+    roomy = compile_reward(code, constants, reward_arguments(state, zero), limits=DryRunLimits(call_seconds=5.0))
+    reward = SandboxedReward(code, constants, DryRunLimits(memory_bytes=16 << 20), roomy.report)
     before = _vm_size_kib()
-    with pytest.raises(RewardFailure, match=r"call 1: the call ran out of its memory budget \(0.5 GiB\)"):
-        reward(state, moving)  # 65536^2 floats: 16 GiB asked for in the reward's process
+    with pytest.raises(RewardFailure, match=r"call 1: the call ran out of its memory budget \(0.0156 GiB\)"):
+        reward(state, moving)  # 4 x 64 MiB in the reward's process, 16 MiB allowed
     assert _vm_size_kib() - before < 64 << 10
 
 

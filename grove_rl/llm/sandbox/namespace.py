@@ -112,6 +112,14 @@ def _index(value: object, key: object) -> object:
     return value[key]  # type: ignore[index]
 
 
+def _size(value: object) -> object:
+    """A size or dimension argument (``x.view(n)``, ``dim=``): never taken from a tensor's values."""
+    if isinstance(value, _Tensor) or (isinstance(value, (tuple, list)) and _holds_tensor(value)):
+        raise SandboxError("a size or dimension taken from a tensor (x.view(n), x.sum(dim=d) with a tensor n or d) "
+                           "is not allowed: sizes come from shapes (x.shape[0]) and constants")
+    return value
+
+
 def _int_bound(bits: int, what: str) -> None:
     """Refuse a Python integer result of more than ``MAX_INT_BITS`` bits."""
     if bits > MAX_INT_BITS:
@@ -343,7 +351,8 @@ def build_namespace(constants: Mapping[str, object], max_elements: int) -> dict[
     values = {k: types.MappingProxyType(dict(v)) if isinstance(v, Mapping) else v for k, v in constants.items()}
     guards = {"_sandbox_cond": _cond, "_sandbox_loop": _loop, "_sandbox_in": _in, "_sandbox_operand": _operand,
               "_sandbox_mod": _mod, "_sandbox_setitem": _setitem, "_sandbox_index": _index, "_sandbox_slice": slice,
-              "_sandbox_mul": _mul, "_sandbox_pow": _pow, "_sandbox_lshift": _lshift, "_sandbox_capped": _capped}
+              "_sandbox_mul": _mul, "_sandbox_pow": _pow, "_sandbox_lshift": _lshift, "_sandbox_capped": _capped,
+              "_sandbox_size": _size}
     return {"__builtins__": {"__import__": _internal_import}, **_builtins(), "torch": _torch_namespace(max_elements),
             "math": _math_namespace(), **values, **guards}
 

@@ -143,7 +143,19 @@ _ALLOWED_NODES: tuple[type, ...] = (
 #: The names the rewritten code calls (provided by namespace.py, unwritable by reward code).
 GUARD_NAMES = ("_sandbox_cond", "_sandbox_loop", "_sandbox_in", "_sandbox_operand", "_sandbox_mod",
                "_sandbox_setitem", "_sandbox_index", "_sandbox_slice", "_sandbox_mul", "_sandbox_pow",
-               "_sandbox_lshift", "_sandbox_capped")
+               "_sandbox_lshift", "_sandbox_capped", "_sandbox_size")
+#: Methods and torch functions whose arguments are sizes or dimensions (the guard refuses tensors there),
+#: with how many leading arguments of the torch function are tensors (skipped); ``(skip, count)``:
+#: only ``count`` size arguments follow (None: all the rest).
+SIZE_ARGUMENTS: dict[str, tuple[int, int | None]] = {
+    **dict.fromkeys(("view", "reshape", "permute", "transpose", "squeeze", "unsqueeze", "flatten", "size",
+                     "unbind", "diff", "flip", "cumsum", "softmax", "logsumexp", "sum", "mean", "amax", "amin",
+                     "argmax", "argmin", "prod", "std", "var", "all", "any", "cat", "stack"), (1, None)),
+    "gather": (1, 1), "index_select": (1, 1), "cosine_similarity": (2, None),
+    "norm": (1, 3), "vector_norm": (1, 3), "normalize": (1, 2),  # (p, dim, keepdim); a positional out= is left
+}
+#: Keywords that are sizes or dimensions wherever they appear.
+SIZE_KEYWORDS = frozenset({"dim", "dims", "start_dim", "end_dim", "shape", "size", "n", "keepdim"})
 #: Decorators LLMs write by habit that change nothing here; dropped unrun (any other is refused).
 DROPPED_DECORATORS = frozenset({"torch.jit.script"})
 
@@ -537,6 +549,21 @@ class _Rewriter(ast.NodeTransformer):
         if not isinstance(node.ctx, ast.Load):
             return node
         return ast.copy_location(_guard("_sandbox_index", node.value, _slice_value(node.slice)), node)
+
+    def visit_Call(self, node: ast.Call) -> ast.Call:
+        self.generic_visit(node)
+        func = node.func
+        if isinstance(func, ast.Attribute) and func.attr in SIZE_ARGUMENTS:
+            skip, count = SIZE_ARGUMENTS[func.attr]
+            path = _dotted(func)
+            start = skip if path is not None and path.startswith("torch.") else skip - 1  # x.m(...): x is the first
+            stop = len(node.args) if count is None else start + count
+            node.args = [_guard("_sandbox_size", a) if start <= i < stop and not isinstance(a, ast.Starred) else a
+                         for i, a in enumerate(node.args)]
+        for keyword in node.keywords:
+            if keyword.arg in SIZE_KEYWORDS:
+                keyword.value = _guard("_sandbox_size", keyword.value)
+        return node
 
     def visit_Starred(self, node: ast.Starred) -> ast.Starred:
         self.generic_visit(node)
