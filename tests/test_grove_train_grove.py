@@ -375,3 +375,23 @@ def test_llm_only_without_accepted_code_stops_before_training_and_semantic_recor
                  "-o", str(tmp_path / "semantic")]) == 0
     setup = json.loads((tmp_path / "semantic" / "config.json").read_text())["reward_setup"]
     assert setup["reward"] == "semantic" and setup["llm_code"] is None
+
+
+def test_an_r_l_that_goes_wrong_in_training_is_dropped_and_the_run_ends_normally(fitted_pose2clip, tmp_path, capsys):
+    """Issue 23: 3e38 per element once the actions move (zero in the dry run): dropped for R_V alone, said, logged."""
+    from grove_rl.cli import main
+
+    code = tmp_path / "huge.py"
+    code.write_text("def compute_reward(pos, quat, lin_vel, ang_vel, qpos, qvel, action):\n"
+                    "    moving = torch.abs(action).sum(dim=1)\n"
+                    "    return torch.where(moving > 0.0, 3.0e38, 0.5)\n")
+    out = tmp_path / "run"
+    assert main(["train", "--env", "humanoid15_held", "--reward", "grove", "--instruction", "raise both arms",
+                 "--goal-pose", "arms_raised", "--pose2clip", str(fitted_pose2clip), "--reward-code", str(code),
+                 "--total-steps", "256", "--num-envs", "8", "--num-steps", "16", "--no-progress", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "R_L failed while training and was dropped, now R_V alone; reasons: " in err and "3e+38" in err
+    events = [json.loads(line) for line in (out / "reward_events.jsonl").read_text().splitlines()]
+    assert [e["event"] for e in events] == ["llm_reward_failed"] and "|r| <= 10000" in events[0]["reason"]
+    rows = list(csv.DictReader((out / "progress.csv").open()))
+    assert len(rows) == 2 and all(math.isfinite(float(r["value_loss"])) for r in rows)
