@@ -485,6 +485,8 @@ def test_dry_run_limits_are_checked():
         DryRunLimits(seconds=0)
     with pytest.raises(ValueError, match="memory_bytes"):
         DryRunLimits(memory_bytes=1)
+    with pytest.raises(ValueError, match=r"call_seconds must be in \(0, seconds\]"):
+        DryRunLimits(seconds=1.0, call_seconds=2.0)
 
 
 def test_sample_arguments_must_be_the_reward_arguments(sample, constants):
