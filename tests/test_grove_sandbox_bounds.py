@@ -371,3 +371,21 @@ def test_an_answer_from_the_reward_process_is_parsed_as_data_only(message, reaso
     values, names = _decode(encode_answer({"status": "ok", "names": ["a"], "dtype": "float32"},
                                           np.ones((2, 4), "f4")), 4)
     assert names == ["a"] and values.shape == (2, 4) and values.flags.writeable
+
+
+def test_the_grove_reward_runs_r_l_while_it_computes_r_v(batch, constants):
+    state, zero, moving = batch
+    code = body("return pos[:, BODY['head'], 2] + torch.abs(action).sum(dim=1)")
+    reward = compile_reward(code, constants, reward_arguments(state, zero))
+    seen = []
+
+    def semantic(s, a):
+        seen.append(reward._process._pending is not None)  # R_L's call is in flight while R_V runs
+        return torch.zeros(s.pos.shape[0])
+
+    grove = GroveReward(semantic, LLMReward(reward, code))
+    head = state.pos[:, constants.body_index["head"], 2]
+    assert torch.allclose(grove(state, moving), head + moving.abs().sum(dim=1)) and seen == [True]
+    reward.start(state, zero)  # a call nobody collects (as if R_V had raised): dropped at the next one
+    assert torch.allclose(reward(state, moving), head + moving.abs().sum(dim=1))
+    assert reward.calls == 2  # the dropped call is not counted

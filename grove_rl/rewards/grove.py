@@ -23,6 +23,7 @@ or values beyond ``MAX_ABS_REWARD`` on a state its dry run did not meet) is drop
 previous good one, or for none (R_V alone); the swap is kept in :attr:`GroveReward.events` with
 the reason (training prints each event, :func:`event_line`), and training goes on. At most
 ``MAX_HISTORY`` R_Ls are kept (the one in use and the fall-backs before it); older ones are closed.
+A sandboxed R_L's call is sent before R_V is computed and collected after, so the two overlap.
 """
 
 from __future__ import annotations
@@ -125,6 +126,7 @@ class GroveReward:
             cost = self.options.action_cost * action.detach().float().cpu().pow(2).mean(dim=1)
             total = total - cost
             terms["action_cost"] = float(cost.mean())
+        started = self._start_llm(state, action)  # R_L computes in its own process while R_V is computed here
         if self.semantic is not None:
             r_v = self.semantic(state, action).detach().float().cpu()
             self.last_r_v = r_v
@@ -132,7 +134,7 @@ class GroveReward:
             if self.use_semantic:
                 total = total + self.options.w_v * r_v
                 terms["weighted_r_v"] = self.options.w_v * terms["r_v"]
-        r_l, components = self._llm_value(state, action)
+        r_l, components = self._llm_value(state, action, started)
         if r_l is not None:
             total = total + self.options.w_l * r_l
             terms["r_l"] = float(r_l.mean())
@@ -141,12 +143,30 @@ class GroveReward:
         self.last_terms = terms
         return total
 
-    def _llm_value(self, state: BodyState, action: torch.Tensor) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
-        """R_L (N,) and its components from the newest R_L that works on this state (None: none does)."""
+    def _start_llm(self, state: BodyState, action: torch.Tensor) -> LLMReward | None:
+        """Start the R_L in use on this state if it can run apart (a sandboxed reward's ``start``); it, or None."""
+        current = self.llm
+        start: Callable[..., Any] | None = getattr(current.reward, "start", None) if current else None
+        if start is None or not hasattr(current.reward, "finish"):
+            return None
+        try:
+            start(state, action)
+        except Exception:  # the failure is kept by the reward and raised again when it is called below
+            return None
+        return current
+
+    def _llm_value(self, state: BodyState, action: torch.Tensor,
+                   started: LLMReward | None = None) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
+        """R_L (N,) and its components from the newest R_L that works on this state (None: none does);
+        ``started``: the R_L whose call :meth:`_start_llm` sent."""
         while self.history:
             current = self.history[-1]
             try:
-                total, components = llm_terms(current.reward, state, action)
+                if current is started:
+                    started = None
+                    total, components = current.reward.finish()
+                else:
+                    total, components = llm_terms(current.reward, state, action)
                 total = torch.as_tensor(total).detach().float().cpu().reshape(-1)
                 if total.shape != (state.pos.shape[0],):
                     raise ValueError(f"returned shape {tuple(total.shape)}, expected ({state.pos.shape[0]},)")

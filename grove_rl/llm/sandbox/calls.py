@@ -44,6 +44,7 @@ class RewardProcess:
         self.code, self.constants, self.limits = code, constants, limits
         self._socket: socket.socket | None = None
         self._owner = 0
+        self._pending: tuple[float, float, int] | None = None  # (started, deadline, N) of a call sent, not received
 
     def _connect(self) -> None:
         """Start the child through the worker and take its connection on a private socket."""
@@ -74,13 +75,39 @@ class RewardProcess:
         Raises:
             SandboxError: the call failed, overran ``call_seconds``, its process died, or its answer is malformed.
         """
+        self.send(arrays, num_envs)
+        return self.receive()
+
+    def send(self, arrays: Mapping[str, np.ndarray], num_envs: int) -> None:
+        """Start one call: the child computes while the trainer does other work; :meth:`receive` collects it.
+
+        Raises:
+            SandboxError: the process could not be started or reached.
+        """
+        if self._pending is not None:  # an answer nobody collected (the caller failed in between): drop it
+            try:
+                self.receive()
+            except SandboxError:
+                pass
         if self._socket is None or self._owner != os.getpid():
             self._connect()
         data = pickle.dumps(dict(arrays), protocol=pickle.HIGHEST_PROTOCOL)
         started = time.monotonic()
-        deadline = started + self.limits.call_seconds + CALL_SLACK_SECONDS
+        self._pending = (started, started + self.limits.call_seconds + CALL_SLACK_SECONDS, num_envs)
         try:
             self._socket.sendall(_FRAME.pack(len(data)) + data)
+        except OSError as error:
+            self._pending = None
+            self.close()
+            raise SandboxError(f"the reward's process ended without an answer ({type(error).__name__})") from None
+
+    def receive(self) -> tuple[np.ndarray, list[str]]:
+        """The answer of the call :meth:`send` started (see :meth:`call`), waiting until its deadline at most."""
+        if self._pending is None:
+            raise SandboxError("no call was started")
+        started, deadline, num_envs = self._pending
+        self._pending = None
+        try:
             (size,) = _FRAME.unpack(self._receive(_FRAME.size, deadline))
             if size > _MAX_HEADER + HEADER_LENGTH.size + (MAX_COMPONENTS + 1) * num_envs * 8:
                 raise SandboxError(f"the reward's process sent an answer of {size} bytes, more than asked for")
@@ -112,7 +139,7 @@ class RewardProcess:
         """End the child (it exits when its socket closes, or at its alarm if it is busy)."""
         if self._socket is not None and self._owner == os.getpid():
             self._socket.close()
-        self._socket = None
+        self._socket, self._pending = None, None
 
 
 def _decode(message: bytes | bytearray, num_envs: int) -> tuple[np.ndarray, list[str]]:

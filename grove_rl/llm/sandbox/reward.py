@@ -52,6 +52,7 @@ class SandboxedReward:
         self.failure: str | None = None
         self.calls = 0
         self._process = RewardProcess(code, _plain_constants(constants), limits)
+        self._device = torch.device("cpu")
         self._shapes: set[Shapes] = {tuple(torch.Size(s) for s in report.shapes)}
 
     @property
@@ -77,18 +78,37 @@ class SandboxedReward:
         Raises:
             RewardFailure: this call or an earlier one failed (see the class docstring).
         """
+        self.start_arguments(arguments)
+        return self.finish()
+
+    def start(self, state: BodyState, action: torch.Tensor) -> None:
+        """Send a call to the reward's process and return at once; :meth:`finish` gives its result.
+
+        The GROVE reward starts R_L before it computes R_V, so both run at the same time.
+        """
+        self.start_arguments(reward_arguments(state, action))
+
+    def start_arguments(self, arguments: Mapping[str, torch.Tensor]) -> None:
+        """:meth:`start` on ``compute_reward``'s keyword arguments (a new shape is dry-run first, here)."""
         if self.failure is not None:
             raise RewardFailure(self.failure)
         shapes = tuple(arguments[name].shape for name in PARAMETERS)
         if shapes not in self._shapes:
             self._dry_run_shape(arguments, shapes)
-        num_envs, device = shapes[0][0], arguments["pos"].device
         arrays = {name: arguments[name].detach().to("cpu").contiguous().numpy() for name in PARAMETERS}
         try:
-            values, names = self._process.call(arrays, num_envs)
+            self._process.send(arrays, shapes[0][0])
         except SandboxError as error:
             raise self._fail(error.reason) from None
-        rows = torch.from_numpy(values).to(device)
+        self._device = arguments["pos"].device
+
+    def finish(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The total ``(N,)`` and the components of the call :meth:`start` sent."""
+        try:
+            values, names = self._process.receive()
+        except SandboxError as error:
+            raise self._fail(error.reason) from None
+        rows = torch.from_numpy(values).to(self._device)
         self.calls += 1
         return rows[0], dict(zip(names, rows[1:]))
 
