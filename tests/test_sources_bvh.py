@@ -131,9 +131,10 @@ def test_namespaced_names_gzip_and_z_up(tmp_path):
     plain = tmp_path / "plain.bvh"
     plain.write_text(bvh_text(frames))
     assert np.allclose(seq.body_pose, load_bvh(plain)[0].body_pose, atol=1e-5)
-    # Loading a y-up file as z-up lays the body down; canonicalisation cannot stand it up.
-    lying = joints_of(load_bvh(plain, up="z")[0])
-    assert abs(lying[0, joint_index("head"), 1] - lying[0, 0, 1]) < 0.2
+    # A y-up file declared z-up would lie down: the motion contradicts it, and the error names both.
+    with pytest.raises(PoseDataError, match="'z'.*'y'") as info:
+        load_bvh(plain, up="z")
+    assert info.value.field == "up"
 
 
 def test_z_up_file(tmp_path):
@@ -190,7 +191,6 @@ def good_text() -> str:
 
 BAD_FILES = {
     "no MOTION": (lambda t: t[: t.index("MOTION")], "MOTION"),
-    "truncated frames": (lambda t: t.rsplit("\n", 2)[0] + "\n", "MOTION.Frames"),
     "short frame line": (lambda t: t.rstrip("\n").rsplit(" ", 1)[0] + "\n", "MOTION frame 1"),
     "NaN value": (lambda t: t.rstrip("\n").rsplit(" ", 1)[0] + " nan\n", "MOTION frame 1"),
     "zero frame time": (lambda t: replace_line(t, "Frame Time: 0.033333", "Frame Time: 0"), "MOTION.Frame Time"),

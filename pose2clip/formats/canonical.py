@@ -55,6 +55,7 @@ class PoseSequence:
     betas: np.ndarray | None = None  # (10,) or (T, 10)
     frame: np.ndarray | None = None  # (T,) int
     file: str = ""
+    import_report: dict | None = None  # what a mocap loader found and checked (not stored in pose files)
 
     def __post_init__(self) -> None:
         t = len(self.root_orient)

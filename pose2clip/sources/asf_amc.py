@@ -30,9 +30,10 @@ from scipy.spatial.transform import Rotation
 
 from pose2clip.formats.canonical import PoseSequence
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.joint_maps import JointMap, load_joint_map
+from pose2clip.sources.joint_maps import JointMap, check_map_format, load_joint_map
 from pose2clip.sources.mocap_text import read_mocap_text
-from pose2clip.sources.retarget import SkeletonMotion, retarget_sequence
+from pose2clip.sources.orientation import orient
+from pose2clip.sources.retarget import SkeletonMotion, resolve_joints, retarget_sequence
 
 INCH = 0.0254  # metres
 CMU_FPS = 120.0  # the CMU database's capture rate; AMC files carry no frame rate
@@ -461,14 +462,14 @@ def find_skeleton(amc_path: Path) -> Path:
     )
 
 
-def read_asf(path: str | os.PathLike) -> AsfSkeleton:
-    """Read and parse an ASF file (plain or gzip)."""
-    return parse_asf(read_mocap_text(path, "ASF"), str(path))
+def read_asf(path: str | os.PathLike, notes: list[str] | None = None) -> AsfSkeleton:
+    """Read and parse an ASF file (plain or gzip); how its text was decoded goes to ``notes``."""
+    return parse_asf(read_mocap_text(path, "ASF", notes), str(path))
 
 
-def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton) -> AmcMotion:
-    """Read and parse an AMC file (plain or gzip) for a skeleton."""
-    return parse_amc(read_mocap_text(path, "AMC"), skeleton, str(path))
+def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton, notes: list[str] | None = None) -> AmcMotion:
+    """Read and parse an AMC file (plain or gzip) for a skeleton; how its text was decoded goes to ``notes``."""
+    return parse_amc(read_mocap_text(path, "AMC", notes), skeleton, str(path))
 
 
 def load_amc(
@@ -478,25 +479,38 @@ def load_amc(
     fps: float = CMU_FPS,
     source: str = "cmu",
     step: int = 1,
+    up: str | None = None,
+    keep_implausible: bool = False,
 ) -> list[PoseSequence]:
     """Load an AMC motion (``.amc`` or ``.amc.gz``) as one canonical SMPL sequence.
 
     Args:
         path: the motion file.
         skeleton: its ASF file; default found by CMU convention (``find_skeleton``).
-        joint_map: a shipped map's name, a map file, or a loaded ``JointMap``.
+        joint_map: a shipped map's name, a map file, or a loaded ``JointMap`` (made for ASF).
         fps: the capture rate (AMC files carry none; CMU's is 120).
         source: the provenance source name.
         step: keep every ``step``-th frame (before the costly canonicalisation); ``frame``
             keeps each kept frame's index in the file.
+        up: the world's up axis (ASF's is y); None or "auto": found from the motion, and a
+            declared axis the motion contradicts is an error.
+        keep_implausible: keep a sequence that fails the plausibility gate (its import report says so).
     """
     path = Path(path)
     if not np.isfinite(fps) or fps <= 0:
         raise PoseDataError(str(path), "fps", "a positive frame rate", repr(fps))
-    asf = read_asf(find_skeleton(path) if skeleton is None else Path(skeleton))
-    motion = read_amc(path, asf)
+    notes: list[str] = []
+    skeleton_path = find_skeleton(path) if skeleton is None else Path(skeleton)
+    asf = read_asf(skeleton_path, notes)
+    notes = [f"{skeleton_path.name}: {n}" for n in notes]
+    motion = read_amc(path, asf, notes)
     jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
+    check_map_format(jmap, "asf")
     posed = replace(asf_forward_kinematics(asf, motion, fps), file=str(path)).every(step)
+    posed, report = orient(posed, resolve_joints(posed, jmap), up, 1.0)
+    report |= {"unit": f"ASF length multiplier {asf.length_unit:g} ({asf.metres_per_unit:.5f} m per unit)",
+               "notes": notes}
     sequence = path.name.removesuffix(".gz").removesuffix(".amc")
     frame = (motion.frames - motion.frames[0])[::step]
-    return [retarget_sequence(posed, jmap, source, sequence, frame=frame)]
+    return [retarget_sequence(posed, jmap, source, sequence, frame=frame, keep_implausible=keep_implausible,
+                              report=report)]

@@ -17,19 +17,21 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pose2clip.formats.canonical import Z_UP_TO_Y_UP, PoseSequence
+from pose2clip.formats.canonical import PoseSequence
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.joint_maps import JointMap, available_maps, load_joint_map
+from pose2clip.sources.joint_maps import JointMap, available_maps, check_map_format, load_joint_map
 from pose2clip.sources.mocap_text import read_mocap_text
-from pose2clip.sources.retarget import SkeletonMotion, resolve_joints, retarget_sequence
+from pose2clip.sources.orientation import orient
+from pose2clip.sources.retarget import SkeletonMotion, missing_joints, resolve_joints, retarget_sequence
 
 CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
+CHANNEL_NAMES = {c.lower(): c for c in CHANNELS}  # channel names are read in any case
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,7 @@ class BvhFile:
     joints: tuple[BvhJoint, ...]
     values: np.ndarray
     frame_time: float
+    notes: tuple[str, ...] = ()  # what the reader tolerated (a frame count that disagrees, the text's encoding)
 
 
 class _Tokens:
@@ -71,10 +74,21 @@ class _Tokens:
         return self.items[self.pos - 1]
 
     def expect(self, word: str, field: str) -> int:
+        """The next token, which must be ``word`` (keywords in any case: ``End site``, ``offset``)."""
         token, line = self.next(field, repr(word))
-        if token != word:
+        if token.lower() != word.lower():
             raise PoseDataError(self.path, field, repr(word), f"{token!r} on line {line}")
         return line
+
+    def name(self, field: str, line: int) -> str:
+        """A joint name: the rest of its keyword's line up to ``{`` (3ds Max Biped: ``Bip01 L Thigh``)."""
+        words = []
+        while self.pos < len(self.items) and self.items[self.pos][1] == line and self.items[self.pos][0] != "{":
+            words.append(self.items[self.pos][0])
+            self.pos += 1
+        if not words:
+            raise PoseDataError(self.path, field, "a joint name", f"none on line {line}")
+        return " ".join(words)
 
     def numbers(self, count: int, field: str) -> np.ndarray:
         out = []
@@ -100,12 +114,13 @@ def _parse_joint(tokens: _Tokens, name: str, parent: int, joints: list[BvhJoint]
         joints.append(BvhJoint(name, parent, offset, ()))
         return
     token, line = tokens.next(field, "CHANNELS")
-    if token != "CHANNELS":
+    if token.upper() != "CHANNELS":
         raise PoseDataError(tokens.path, f"{field}.CHANNELS", "'CHANNELS n name...'", f"{token!r} on line {line}")
     count_token, line = tokens.next(f"{field}.CHANNELS", "a channel count")
     if not count_token.isdigit():
         raise PoseDataError(tokens.path, f"{field}.CHANNELS", "a channel count", f"{count_token!r} on line {line}")
-    channels = tuple(tokens.next(f"{field}.CHANNELS", "a channel name")[0] for _ in range(int(count_token)))
+    names = [tokens.next(f"{field}.CHANNELS", "a channel name")[0] for _ in range(int(count_token))]
+    channels = tuple(CHANNEL_NAMES.get(n.lower(), n) for n in names)
     bad = [c for c in channels if c not in CHANNELS] + [c for c in set(channels) if channels.count(c) > 1]
     if bad:
         raise PoseDataError(
@@ -122,10 +137,9 @@ def _parse_joint(tokens: _Tokens, name: str, parent: int, joints: list[BvhJoint]
         token, line = tokens.next(field, "JOINT, End Site or '}'")
         if token == "}":
             return
-        if token == "JOINT":
-            child, _ = tokens.next(field, "a joint name")
-            _parse_joint(tokens, child, index, joints)
-        elif token == "End":
+        if token.upper() == "JOINT":
+            _parse_joint(tokens, tokens.name(field, line), index, joints)
+        elif token.lower() == "end":
             tokens.expect("Site", field)
             _parse_joint(tokens, f"{name}_end", index, joints, end_site=True)
         else:
@@ -134,38 +148,42 @@ def _parse_joint(tokens: _Tokens, name: str, parent: int, joints: list[BvhJoint]
 
 def parse_bvh(text: str, path: str = "<bvh>") -> BvhFile:
     """Parse the text of a BVH file; PoseDataError names the section, joint or frame at fault."""
-    head = re.search(r"^\s*HIERARCHY\b", text, re.MULTILINE)
+    head = re.search(r"^\s*HIERARCHY\b", text, re.MULTILINE | re.IGNORECASE)
     if head is None:
         raise PoseDataError(path, "HIERARCHY", "a HIERARCHY section", "none")
-    tail = re.search(r"^\s*MOTION\b", text, re.MULTILINE)
+    tail = re.search(r"^\s*MOTION\b", text, re.MULTILINE | re.IGNORECASE)
     if tail is None:
         raise PoseDataError(path, "MOTION", "a MOTION section after HIERARCHY", "none (truncated file?)")
     first_line = text.count("\n", 0, head.end()) + 1
     tokens = _Tokens(path, text[head.end() : tail.start()], first_line)
-    tokens.expect("ROOT", "HIERARCHY.ROOT")
-    root_name, _ = tokens.next("HIERARCHY.ROOT", "the root joint's name")
+    line = tokens.expect("ROOT", "HIERARCHY.ROOT")
+    root_name = tokens.name("HIERARCHY.ROOT", line)
     joints: list[BvhJoint] = []
     _parse_joint(tokens, root_name, -1, joints)
     if tokens.pos != len(tokens.items):
         token, line = tokens.items[tokens.pos]
         raise PoseDataError(path, "HIERARCHY", "one ROOT joint tree", f"{token!r} after it on line {line}")
     lines = text[tail.end() :].splitlines()
-    return BvhFile(path, tuple(joints), *_parse_motion(path, lines, sum(len(j.channels) for j in joints)))
+    values, frame_time, notes = _parse_motion(path, lines, sum(len(j.channels) for j in joints))
+    return BvhFile(path, tuple(joints), values, frame_time, notes)
 
 
 def _header_value(path: str, lines: list[str], index: int, key: str) -> tuple[str, int]:
+    """The value after ``key`` (any case, spaces optional) on the next non-empty line."""
     while index < len(lines) and not lines[index].strip():
         index += 1
-    if index >= len(lines) or not lines[index].strip().startswith(key):
+    pattern = r"\s*" + r"\s*".join(re.escape(word) for word in key.rstrip(":").split()) + r"\s*:"
+    match = re.match(pattern, lines[index], re.IGNORECASE) if index < len(lines) else None
+    if match is None:
         found = repr(lines[index].strip()) if index < len(lines) else "the end of the file"
         raise PoseDataError(path, f"MOTION.{key.rstrip(':')}", f"a '{key} value' line", found)
-    return lines[index].strip()[len(key) :].strip(), index + 1
+    return lines[index][match.end() :].strip(), index + 1
 
 
-def _parse_motion(path: str, lines: list[str], channels: int) -> tuple[np.ndarray, float]:
+def _parse_motion(path: str, lines: list[str], channels: int) -> tuple[np.ndarray, float, tuple[str, ...]]:
     frames_text, i = _header_value(path, lines, 0, "Frames:")
-    if not frames_text.isdigit() or int(frames_text) == 0:
-        raise PoseDataError(path, "MOTION.Frames", "a frame count of at least 1", repr(frames_text))
+    if not frames_text.isdigit():
+        raise PoseDataError(path, "MOTION.Frames", "a frame count", repr(frames_text))
     time_text, i = _header_value(path, lines, i, "Frame Time:")
     try:
         frame_time = float(time_text)
@@ -179,26 +197,23 @@ def _parse_motion(path: str, lines: list[str], channels: int) -> tuple[np.ndarra
             repr(time_text),
         )
     rows = [line.split() for line in lines[i:] if line.strip()]
-    count = int(frames_text)
-    if len(rows) != count:
-        raise PoseDataError(
-            path,
-            "MOTION.Frames",
-            f"{count} frame lines as declared",
-            f"{len(rows)} (truncated file?)" if len(rows) < count else f"{len(rows)}",
-        )
+    if not rows:
+        raise PoseDataError(path, "MOTION.Frames", "at least one frame line", f"none (the header says {frames_text})")
     for k, row in enumerate(rows):
         if len(row) != channels:
             raise PoseDataError(path, f"MOTION frame {k}", f"{channels} channel values", f"{len(row)}")
+    notes = ()
+    if len(rows) != int(frames_text):
+        notes = (f"the header says {int(frames_text)} frames, the file holds {len(rows)}: read {len(rows)}",)
     try:
-        values = np.array(rows, dtype=np.float64).reshape(count, channels)
+        values = np.array(rows, dtype=np.float64).reshape(len(rows), channels)
     except ValueError:
         bad = next(k for k, row in enumerate(rows) if not _all_numbers(row))
         raise PoseDataError(path, f"MOTION frame {bad}", "numbers", "a value that is not a number") from None
     finite = np.isfinite(values).all(axis=1)
     if not finite.all():
         raise PoseDataError(path, f"MOTION frame {int(np.argmin(finite))}", "finite values", "NaN/Inf")
-    return values, frame_time
+    return values, frame_time, notes
 
 
 def _all_numbers(row: list[str]) -> bool:
@@ -255,8 +270,10 @@ def frame_rate(frame_time: float) -> float:
 
 
 def read_bvh(path: str | os.PathLike) -> BvhFile:
-    """Read and parse a BVH file (plain or gzip)."""
-    return parse_bvh(read_mocap_text(path, "BVH"), str(path))
+    """Read and parse a BVH file (plain or gzip); ``notes`` say how its text was decoded."""
+    notes: list[str] = []
+    bvh = parse_bvh(read_mocap_text(path, "BVH", notes), str(path))
+    return replace(bvh, notes=tuple(notes) + bvh.notes)
 
 
 def choose_joint_map(motion: SkeletonMotion) -> JointMap:
@@ -264,14 +281,16 @@ def choose_joint_map(motion: SkeletonMotion) -> JointMap:
     problems = []
     for name in available_maps("bvh"):
         jmap = load_joint_map(name)
-        try:
-            resolve_joints(motion, jmap)
-        except PoseDataError as exc:
-            problems.append(f"{name}: {exc.field}")
+        missing = missing_joints(motion, jmap)
+        if missing:
+            problems.append(f"{name} lacks {missing}")
             continue
+        resolve_joints(motion, jmap)
         return jmap
     raise PoseDataError(
-        motion.file, "joint names", f"the joints of a shipped BVH map {available_maps('bvh')} (or pass joint_map=)",
+        motion.file, "joint names",
+        f"the joints of a shipped BVH map {available_maps('bvh')} (or a map of your own: options = {{ joint_map = "
+        f"\"my_rig.toml\" }} in a manifest, joint_map= in Python)",
         "; ".join(problems),
     )
 
@@ -279,10 +298,11 @@ def choose_joint_map(motion: SkeletonMotion) -> JointMap:
 def load_bvh(
     path: str | os.PathLike,
     joint_map: str | os.PathLike | JointMap | None = None,
-    up: str = "y",
-    length_scale: float = 1.0,
+    up: str | None = None,
+    length_scale: float | None = None,
     source: str = "bvh",
     step: int = 1,
+    keep_implausible: bool = False,
 ) -> list[PoseSequence]:
     """Load a BVH file (``.bvh`` or ``.bvh.gz``) as one canonical SMPL sequence.
 
@@ -290,23 +310,27 @@ def load_bvh(
         path: the motion file.
         joint_map: a shipped map's name, a map file, a ``JointMap``, or None to pick the
             shipped BVH map whose joint names the file has.
-        up: the file's vertical axis, "y" (BVH's usual) or "z".
-        length_scale: metres per file unit (only the un-canonicalised joint positions use it).
+        up: the file's vertical axis ("y", "z", "-y", "x", ...); None or "auto": found from the
+            motion (``orientation.resolve_up``); a declared axis the motion contradicts is an error.
+        length_scale: metres per file unit (only the un-canonicalised joint positions use it);
+            None: the unit found from the skeleton's height.
         source: the provenance source name.
         step: keep every ``step``-th frame (before the costly canonicalisation); ``frame``
             keeps each kept frame's index in the file.
+        keep_implausible: keep a sequence that fails the plausibility gate (its import report says so).
     """
     path = Path(path)
-    if up not in ("y", "z"):
-        raise ValueError(f"up must be 'y' or 'z', got {up!r}")
-    motion = bvh_forward_kinematics(read_bvh(path), length_scale)
+    bvh = read_bvh(path)
+    motion = bvh_forward_kinematics(bvh)
     frame = np.arange(len(motion))[::step]
     motion = motion.every(step)
-    if up == "z":
-        motion = motion.rotated(Z_UP_TO_Y_UP)
     if joint_map is None:
         jmap = choose_joint_map(motion)
     else:
         jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
+    check_map_format(jmap, "bvh")
+    motion, report = orient(motion, resolve_joints(motion, jmap), up, length_scale)
+    report["notes"] = list(bvh.notes)
     sequence = path.name.removesuffix(".gz").removesuffix(".bvh")
-    return [retarget_sequence(motion, jmap, source, sequence, frame=frame)]
+    return [retarget_sequence(motion, jmap, source, sequence, frame=frame, keep_implausible=keep_implausible,
+                              report=report)]

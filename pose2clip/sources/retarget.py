@@ -34,7 +34,15 @@ from pose2clip.formats.canonical import PoseSequence, canonicalize
 from pose2clip.formats.errors import PoseDataError
 from pose2clip.rotations import rotation_between
 from pose2clip.skeleton import SMPL_PARENTS, rest_joints, rest_offsets
+from pose2clip.sources import plausibility
 from pose2clip.sources.joint_maps import BODY_JOINTS, JointMap
+from pose2clip.sources.rest_geometry import (
+    AGREE_DEG,
+    angle_deg,
+    leaf_from_motion,
+    limb_from_motion,
+    pelvis_from_motion,
+)
 
 MIN_BONE = 1e-6  # metres; shorter source or SMPL bones cannot be aimed
 
@@ -90,6 +98,7 @@ class JointPlan:
     aim_source: int | None  # that child's source joint
     driver: int | None  # source joint whose world rotation is used
     correction: np.ndarray  # (3, 3) rest correction D
+    from_geometry: bool = False  # D fitted to the skeleton's geometry (the declared rest pose disagreed)
 
 
 def resolve_joints(motion: SkeletonMotion, joint_map: JointMap) -> dict[int, int]:
@@ -106,10 +115,11 @@ def resolve_joints(motion: SkeletonMotion, joint_map: JointMap) -> dict[int, int
         if source is None:
             continue
         if source not in lookup:
+            missing = missing_joints(motion, joint_map)
             raise PoseDataError(
                 motion.file, f"joint {source!r}",
                 f"the joint that map {joint_map.name!r} ({joint_map.path}) names for SMPL {smpl!r}",
-                f"no such joint; the file has {list(motion.names)}",
+                f"no such joint (the map's joints {missing} are all missing); the file has {list(motion.names)}",
             )
         index[j] = lookup[source]
         ancestor = _mapped_ancestor(j, index)
@@ -121,6 +131,12 @@ def resolve_joints(motion: SkeletonMotion, joint_map: JointMap) -> dict[int, int
                 repr(source),
             )
     return index
+
+
+def missing_joints(motion: SkeletonMotion, joint_map: JointMap) -> list[str]:
+    """The source joints a map names that the file lacks (all of them, in SMPL order)."""
+    names = set(motion.names) | {name.rsplit(":", 1)[-1] for name in motion.names}
+    return [source for source in joint_map.joints.values() if source not in names]
 
 
 def _mapped_ancestor(j: int, index: dict[int, int]) -> int | None:
@@ -149,7 +165,8 @@ def _at_or_above(motion: SkeletonMotion, joint: int, ancestor: int) -> bool:
 def plan_retarget(motion: SkeletonMotion, joint_map: JointMap, rest: np.ndarray | None = None) -> list[JointPlan]:
     """Decide, per SMPL body joint, its source joint, aim child, driver and rest correction."""
     index = resolve_joints(motion, joint_map)
-    offsets = rest_offsets(rest_joints() if rest is None else rest)
+    smpl_rest = rest_joints() if rest is None else rest
+    offsets = rest_offsets(smpl_rest)
     plans: list[JointPlan] = []
     for j in range(len(BODY_JOINTS)):
         if j not in index:
@@ -158,7 +175,12 @@ def plan_retarget(motion: SkeletonMotion, joint_map: JointMap, rest: np.ndarray 
             continue
         s = index[j]
         if j == 0:
-            plans.append(JointPlan(0, s, None, None, s, _pelvis_turn(motion, index, offsets)))
+            declared = _pelvis_turn(motion, index, offsets)
+            fitted = pelvis_from_motion(motion, index, offsets)
+            if fitted is not None and angle_deg(declared, fitted) > AGREE_DEG:
+                plans.append(JointPlan(0, s, None, None, s, fitted, from_geometry=True))
+            else:
+                plans.append(JointPlan(0, s, None, None, s, declared))
             continue
         aims = [
             c for c in range(j + 1, len(BODY_JOINTS))
@@ -168,10 +190,16 @@ def plan_retarget(motion: SkeletonMotion, joint_map: JointMap, rest: np.ndarray 
         ]
         if aims:
             c = aims[0]  # spine3 aims at the neck; its collars follow
+            driver = motion.parents[index[c]]
             correction = rotation_between(offsets[c], motion.rest[index[c]] - motion.rest[s])
-            plans.append(JointPlan(j, s, c, index[c], motion.parents[index[c]], correction))
+            fitted = limb_from_motion(motion, index, smpl_rest, j, c, driver)
+            geometric = fitted is not None and angle_deg(correction, fitted) > AGREE_DEG
+            plans.append(JointPlan(j, s, c, index[c], driver, fitted if geometric else correction, geometric))
         else:
-            plans.append(JointPlan(j, s, None, None, s, plans[SMPL_PARENTS[j]].correction))
+            parent = plans[SMPL_PARENTS[j]]
+            fitted = None if parent.driver is None else leaf_from_motion(motion, s, parent.driver, parent.correction)
+            geometric = fitted is not None and angle_deg(parent.correction, fitted) > AGREE_DEG
+            plans.append(JointPlan(j, s, None, None, s, fitted if geometric else parent.correction, geometric))
     return plans
 
 
@@ -233,7 +261,10 @@ def retarget(
     (``body_scale``).
     """
     rest = rest_joints() if rest is None else rest
-    plans = plan_retarget(motion, joint_map, rest)
+    return _solve(motion, plan_retarget(motion, joint_map, rest), rest)
+
+
+def _solve(motion: SkeletonMotion, plans: list[JointPlan], rest: np.ndarray) -> tuple[np.ndarray, ...]:
     world = world_rotations(motion, plans, rest)
     parents = np.array(SMPL_PARENTS[1 : len(BODY_JOINTS)])
     local = np.swapaxes(world[:, parents], -1, -2) @ world[:, 1:]
@@ -245,13 +276,37 @@ def retarget(
 
 
 def retarget_sequence(
-    motion: SkeletonMotion, joint_map: JointMap, source: str, sequence: str, frame: np.ndarray | None = None
+    motion: SkeletonMotion, joint_map: JointMap, source: str, sequence: str, frame: np.ndarray | None = None,
+    keep_implausible: bool = False, report: dict | None = None,
 ) -> PoseSequence:
-    """Retarget onto SMPL and canonicalise: the canonical sequence a loader returns."""
-    root_orient, body_pose, transl = retarget(motion, joint_map)
+    """Retarget onto SMPL, pass the plausibility gate, canonicalise: the canonical sequence a loader returns.
+
+    The sequence's ``import_report`` holds ``report`` (what the loader found: map, up axis, unit,
+    text notes) plus the joints whose rest correction came from the geometry and the gate's
+    measures (``pose2clip.sources.plausibility``). A sequence that fails the gate raises
+    PoseDataError on field ``plausibility`` naming the failed tests, unless ``keep_implausible``.
+    """
+    rest = rest_joints()
+    plans = plan_retarget(motion, joint_map, rest)
+    root_orient, body_pose, transl = _solve(motion, plans, rest)
+    index = {p.smpl: p.source for p in plans if p.source is not None}
+    gate = plausibility.check(motion.positions, index, root_orient, body_pose, transl)
+    report = dict(report or {}) | {
+        "joint_map": joint_map.name,
+        "rest_from_geometry": [BODY_JOINTS[p.smpl] for p in plans if p.from_geometry],
+        "plausibility": gate,
+        "plausible": not gate["problems"],
+    }
+    if gate["problems"] and not keep_implausible:
+        raise PoseDataError(
+            motion.file, "plausibility",
+            "an SMPL sequence that follows the file's own joints (bone directions, upright, left and right; "
+            "options = { keep_implausible = true } keeps it)",
+            "; ".join(gate["problems"]) + f" with map {joint_map.name!r}",
+        )
     seq = PoseSequence(
         root_orient=root_orient, body_pose=body_pose, transl=transl, source=source,
-        sequence=sequence, fps=motion.fps, frame=frame, file=motion.file,
+        sequence=sequence, fps=motion.fps, frame=frame, file=motion.file, import_report=report,
     )
     seq.validate()
     return canonicalize(seq, up="y")

@@ -74,3 +74,12 @@ def load_joint_map(name_or_path: str | os.PathLike) -> JointMap:
         raise PoseDataError(str(path), "joints", "each source joint used once", f"{repeated} used twice")
     ordered = {j: joints[j] for j in BODY_JOINTS if j in joints}
     return JointMap(str(data.get("name", path.stem)), fmt, ordered, str(path), str(data.get("description", "")))
+
+
+def check_map_format(joint_map: JointMap, fmt: str) -> None:
+    """PoseDataError unless the map was written for this format (a map for ASF bones is no BVH map)."""
+    if joint_map.format != fmt:
+        raise PoseDataError(
+            joint_map.path, "format", f"{fmt!r} (a map for {fmt.upper()} files)",
+            f"{joint_map.format!r}: map {joint_map.name!r} is for {joint_map.format.upper()} files",
+        )

@@ -1,0 +1,116 @@
+"""The plausibility gate: is a retargeted SMPL sequence what its source file shows?
+
+Computed on the SMPL result (its forward kinematics, in the source's y-up world, before
+canonicalisation) against the source's own joint positions (the file's forward kinematics):
+
+- **bone directions**: for every SMPL bone whose two ends are mapped (and of non-zero length in
+  both skeletons), the angle between SMPL's bone and the source's segment between the mapped
+  joints, per frame. Aimed bones are laid exactly along the source; the others (pelvis to hips
+  and spine1, spine3 to the collars) carry the two skeletons' rest-geometry difference (up to
+  33 degrees for CMU's pelvis to hips, whose hip joints sit before the root; a mean 4.8 degrees
+  over CMU's 19 bones) and far more when the pelvis or chest is turned wrong. Every bone's mean
+  must stay within ``MAX_BONE_DEG`` and, with a full map, the mean within ``MAX_MEAN_BONE_DEG``.
+- **upright**: in the frames where the source's trunk (pelvis to the top mapped trunk joint)
+  is within 45 degrees of vertical, SMPL's must be too.
+- **left is left**: from the source alone, the joints the map calls left must lie on the body's
+  left: ``(up x forward) . (left - right) > 0``, forward from the feet (ankle to toe), for the
+  hips and for the shoulders. A map with left and right swapped fails here (the bones' directions
+  can still agree: the body then faces backwards with its knees bent the wrong way).
+
+``check`` returns the measures and the failed tests' reasons; the loaders refuse a sequence that
+fails (``keep_implausible=True`` keeps it, and the build report counts it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pose2clip.skeleton import SMPL_PARENTS, forward_kinematics, rest_joints, rest_offsets
+from pose2clip.sources.joint_maps import BODY_JOINTS
+
+MAX_MEAN_BONE_DEG = 10.0  # mean over bones and frames, once MIN_BONES_FOR_MEAN bones are checked
+MIN_BONES_FOR_MEAN = 8  # with fewer (a partial map) the rest-geometry difference of one bone would decide
+MAX_BONE_DEG = 45.0  # mean over frames of the worst bone (CMU's pelvis->left_hip: 32.9, its rest geometry)
+MIN_UPRIGHT_SHARE = 0.9
+UPRIGHT_DEG = 45.0
+MIN_SEGMENT = 0.02  # share of the source's body size below which a segment has no direction
+J = {name: i for i, name in enumerate(BODY_JOINTS)}
+
+
+def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    cos = np.sum(a * b, -1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _trunk_top(index: dict[int, int]) -> int | None:
+    return next((J[n] for n in ("neck", "spine3", "head", "spine2") if J[n] in index), None)
+
+
+def left_right(positions: np.ndarray, index: dict[int, int]) -> dict[str, str]:
+    """Per pair ("hips", "shoulders"): "ok", "swapped", or "unchecked" (joints not mapped)."""
+    top = _trunk_top(index)
+    feet = [(J[f"{s}_ankle"], J[f"{s}_foot"]) for s in ("left", "right")]
+    out = {}
+    for pair, (left, right) in {"hips": ("left_hip", "right_hip"), "shoulders": ("left_shoulder", "right_shoulder")}.items():
+        needed = [0, J[left], J[right], *[j for f in feet for j in f]]
+        if top is None or any(j not in index for j in needed):
+            out[pair] = "unchecked"
+            continue
+        p = {j: positions[:, index[j]] for j in (*needed, top)}
+        up = p[top] - p[0]
+        forward = sum(p[toe] - p[ankle] for ankle, toe in feet)
+        side = np.sum(np.cross(up, forward) * (p[J[left]] - p[J[right]]), -1)
+        out[pair] = "ok" if np.median(side) > 0 else "swapped"
+    return out
+
+
+def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray, body_pose: np.ndarray,
+          transl: np.ndarray) -> dict:
+    """The gate's measures and ``problems`` (empty when the sequence passes).
+
+    Args:
+        positions: the source's joint positions (T, J, 3) in the y-up world the SMPL result is in.
+        index: the source joint of each mapped SMPL joint.
+        root_orient, body_pose, transl: the retargeted SMPL sequence in the same world.
+    """
+    smpl, _ = forward_kinematics(root_orient, body_pose, transl)
+    offsets = rest_offsets(rest_joints())
+    size = np.linalg.norm(positions[:, list(index.values())].std(axis=1), axis=-1).mean() + 1e-12
+    errors = {}
+    for c in range(1, len(BODY_JOINTS)):
+        p = SMPL_PARENTS[c]
+        if c not in index or p not in index or np.linalg.norm(offsets[c]) < 1e-6:
+            continue
+        segment = positions[:, index[c]] - positions[:, index[p]]
+        if np.median(np.linalg.norm(segment, axis=-1)) < MIN_SEGMENT * size:
+            continue
+        errors[f"{BODY_JOINTS[p]}->{BODY_JOINTS[c]}"] = float(_angles(smpl[:, c] - smpl[:, p], segment).mean())
+    report: dict = {"bones_checked": len(errors)}
+    problems = []
+    if errors:
+        worst = max(errors, key=errors.get)
+        report |= {"mean_bone_error_deg": round(float(np.mean(list(errors.values()))), 2),
+                   "worst_bone": worst, "worst_bone_error_deg": round(errors[worst], 2)}
+        if len(errors) >= MIN_BONES_FOR_MEAN and report["mean_bone_error_deg"] > MAX_MEAN_BONE_DEG:
+            problems.append(f"SMPL's bones are a mean {report['mean_bone_error_deg']:.1f} degrees off the file's "
+                            f"(at most {MAX_MEAN_BONE_DEG:g} allowed)")
+        if errors[worst] > MAX_BONE_DEG:
+            problems.append(f"bone {worst} is a mean {errors[worst]:.1f} degrees off the file's "
+                            f"(at most {MAX_BONE_DEG:g} allowed)")
+    top = _trunk_top(index)
+    if top is not None:
+        vertical = np.array([0.0, 1.0, 0.0])
+        source_upright = _angles(positions[:, index[top]] - positions[:, index[0]], vertical) < UPRIGHT_DEG
+        smpl_upright = _angles(smpl[:, top] - smpl[:, 0], vertical) < UPRIGHT_DEG
+        share = float(smpl_upright[source_upright].mean()) if source_upright.any() else 1.0
+        report["upright_share"] = round(share, 4)
+        report["source_upright_share"] = round(float(source_upright.mean()), 4)
+        if share < MIN_UPRIGHT_SHARE:
+            problems.append(f"SMPL stands upright in {share:.0%} of the frames where the file's figure does")
+    sides = left_right(positions, index)
+    report["left_right"] = sides
+    for pair, verdict in sides.items():
+        if verdict == "swapped":
+            problems.append(f"the joints mapped to SMPL's left {pair} lie on the body's right (left and right swapped)")
+    report["problems"] = problems
+    return report

@@ -1,0 +1,250 @@
+"""Importing a user's mocap: every rig convention imported right, or refused with a reason.
+
+Files are written by ``mocap_rigs`` as the real rigs are (T-pose, +X bones as in the Bandai Namco
+rigs with position channels on every joint and a ``joint_Root``, +Y bones, Z-up, decimetres and
+millimetres), all holding one person's walk; each import is checked against the file's own
+forward kinematics computed in the test.
+"""
+
+import codecs
+import gzip
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import mocap_rigs as rigs
+from pose2clip.formats.errors import PoseDataError
+from pose2clip.skeleton import forward_kinematics
+from pose2clip.sources import plausibility
+from pose2clip.sources.asf_amc import load_amc
+from pose2clip.sources.bvh import bvh_forward_kinematics, load_bvh, read_bvh
+from pose2clip.sources.joint_maps import load_joint_map
+from pose2clip.sources.retarget import resolve_joints, retarget
+
+SAMPLE = Path(__file__).resolve().parents[1] / "datasets" / "sample"
+ROOT, LOCAL = rigs.walking_motion()
+BANDAI_NAMES = {
+    "Hips": "Hips", "Spine": "Spine", "Spine1": "Chest", "Spine2": "Chest2", "Neck": "Neck", "Head": "Head",
+    "LeftShoulder": "Shoulder_L", "LeftArm": "UpperArm_L", "LeftForeArm": "LowerArm_L", "LeftHand": "Hand_L",
+    "RightShoulder": "Shoulder_R", "RightArm": "UpperArm_R", "RightForeArm": "LowerArm_R", "RightHand": "Hand_R",
+    "LeftUpLeg": "UpperLeg_L", "LeftLeg": "LowerLeg_L", "LeftFoot": "Foot_L", "LeftToeBase": "Toes_L",
+    "RightUpLeg": "UpperLeg_R", "RightLeg": "LowerLeg_R", "RightFoot": "Foot_R", "RightToeBase": "Toes_R",
+}
+RIGS = {
+    "plus_x": dict(bind="plus_x"),
+    "plus_y": dict(bind="plus_y", seed=1),
+    "z_up": dict(world=rigs.Y_UP_TO_Z_UP),
+    "z_up_millimetres_plus_x": dict(bind="plus_x", world=rigs.Y_UP_TO_Z_UP, scale=10.0, seed=2),
+    "decimetres": dict(scale=0.1),
+    "bandai_layout": dict(bind="plus_x", six_channels=True, top_root="joint_Root", names=BANDAI_NAMES, seed=3),
+}
+UNITS = {"z_up_millimetres_plus_x": "mm", "decimetres": "dm"}
+
+
+def write_map(path: Path, names: dict[str, str], swap: bool = False) -> Path:
+    """A user's TOML map from SMPL joints to the rig's names (left and right swapped when asked)."""
+    flip = {"left": "right", "right": "left"}
+    lines = ['name = "mine"', 'format = "bvh"', "[joints]"]
+    for smpl, generic in rigs.SMPL_OF.items():
+        side, _, rest = smpl.partition("_")
+        key = f"{flip[side]}_{rest}" if swap and side in flip else smpl
+        lines.append(f'{key} = "{names.get(generic, generic)}"')
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def load(tmp_path: Path, name: str, **kw):
+    path = tmp_path / f"{name}.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL, **kw))
+    joint_map = write_map(tmp_path / f"{name}.toml", kw["names"]) if "names" in kw else None
+    return load_bvh(path, joint_map=joint_map)[0]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    return load(tmp_path_factory.mktemp("tpose"), "tpose")
+
+
+def test_the_tpose_rig_follows_its_own_forward_kinematics(reference):
+    error = rigs.smpl_bone_error_deg(reference, rigs.source_positions(ROOT, LOCAL))
+    assert error < 5.0  # the pelvis-to-hip bones differ by the two skeletons' rest geometry
+    report = reference.import_report
+    assert report["rest_from_geometry"] == [] and report["plausible"]
+    assert (report["up"], report["up_from"], report["unit"]) == ("y", "detected", "cm")
+
+
+@pytest.mark.parametrize("rig", sorted(RIGS))
+def test_every_bone_axis_convention_imports_like_the_tpose_rig(tmp_path, reference, rig):
+    kw = RIGS[rig]
+    seq = load(tmp_path, rig, **kw)
+    world = kw.get("world", np.eye(3))
+    error = rigs.smpl_bone_error_deg(seq, rigs.source_positions(ROOT, LOCAL, world), world)
+    expected = rigs.smpl_bone_error_deg(reference, rigs.source_positions(ROOT, LOCAL))
+    assert abs(error - expected) < 0.5, (error, expected)
+    joints, _ = forward_kinematics(seq.root_orient, seq.body_pose, seq.transl)
+    ref_joints, _ = forward_kinematics(reference.root_orient, reference.body_pose, reference.transl)
+    assert np.abs(joints - ref_joints).max() < 0.02
+    report = seq.import_report
+    assert report["up"] == ("z" if "world" in kw else "y") and report["up_from"] == "detected"
+    assert report["unit"] == UNITS.get(rig, "cm")
+    assert report["plausible"]
+    if kw.get("bind", "tpose") != "tpose":
+        assert "pelvis" in report["rest_from_geometry"] or kw["bind"] == "plus_y"
+        assert "left_hip" in report["rest_from_geometry"]
+
+
+def test_the_twist_of_plus_x_limbs_comes_from_the_bend(tmp_path, reference):
+    # Local rotations (not only joint positions) match the T-pose rig's: hips, knees, shoulders.
+    seq = load(tmp_path, "plus_x", bind="plus_x")
+    a = Rotation.from_rotvec(seq.body_pose.reshape(-1, 3))
+    b = Rotation.from_rotvec(reference.body_pose.reshape(-1, 3))
+    degrees = np.degrees((a.inv() * b).magnitude()).reshape(len(seq), 21).max(axis=0)
+    for joint in ("left_hip", "right_hip", "left_knee", "right_knee", "left_shoulder", "right_shoulder"):
+        assert degrees[rigs_index(joint)] < 12, (joint, degrees[rigs_index(joint)])
+
+
+def rigs_index(smpl_joint: str) -> int:
+    from pose2clip.skeleton import joint_index
+
+    return joint_index(smpl_joint) - 1  # body_pose leaves out the pelvis
+
+
+def test_a_declared_up_axis_the_motion_contradicts_is_an_error(tmp_path):
+    path = tmp_path / "z.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL, world=rigs.Y_UP_TO_Z_UP))
+    with pytest.raises(PoseDataError, match=r"'y'.*'z'") as info:
+        load_bvh(path, up="y")
+    assert info.value.field == "up"
+    assert load_bvh(path, up="z")[0].import_report["up_from"] == "declared"
+
+
+def test_a_map_with_left_and_right_swapped_is_refused_or_kept_and_counted(tmp_path):
+    path = tmp_path / "walk.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL))
+    swapped = write_map(tmp_path / "swapped.toml", {}, swap=True)
+    with pytest.raises(PoseDataError, match="left and right swapped") as info:
+        load_bvh(path, joint_map=swapped)
+    assert info.value.field == "plausibility" and "keep_implausible" in info.value.expected
+    [kept] = load_bvh(path, joint_map=swapped, keep_implausible=True)
+    gate = kept.import_report["plausibility"]
+    assert not kept.import_report["plausible"]
+    assert gate["left_right"] == {"hips": "swapped", "shoulders": "swapped"}
+
+
+def test_the_gate_refuses_a_pelvis_rolled_as_in_the_bandai_failure(tmp_path):
+    # The old failure: arm and leg bones right in the world, the pelvis rolled about 90 degrees.
+    path = tmp_path / "walk.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL))
+    motion = bvh_forward_kinematics(read_bvh(path), 0.01)
+    jmap = load_joint_map("mixamo")
+    index = resolve_joints(motion, jmap)
+    root_orient, body_pose, transl = retarget(motion, jmap)
+    assert plausibility.check(motion.positions, index, root_orient, body_pose, transl)["problems"] == []
+    roll = Rotation.from_euler("z", 90, degrees=True)
+    rolled = (roll * Rotation.from_rotvec(root_orient)).as_rotvec()
+    body = body_pose.copy()
+    for hip in ("left_hip", "right_hip", "spine1"):  # children keep their world direction
+        body[:, rigs_index(hip)] = (roll.inv() * Rotation.from_rotvec(body_pose[:, rigs_index(hip)])).as_rotvec()
+    problems = plausibility.check(motion.positions, index, rolled, body, transl)["problems"]
+    assert any("pelvis->" in p for p in problems), problems
+
+
+def test_a_map_for_asf_is_refused_for_bvh(tmp_path):
+    path = tmp_path / "walk.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL))
+    with pytest.raises(PoseDataError, match="for ASF files") as info:
+        load_bvh(path, joint_map="cmu_asf")
+    assert info.value.field == "format"
+    with pytest.raises(PoseDataError, match="for BVH files"):
+        load_amc(SAMPLE / "cmu/test.amc.gz", joint_map="mixamo")
+
+
+def test_every_missing_joint_is_named(tmp_path):
+    path = tmp_path / "walk.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL, names={"LeftToeBase": "LeftToe", "RightToeBase": "RightToe"}))
+    with pytest.raises(PoseDataError) as info:
+        load_bvh(path, joint_map="mixamo")
+    assert "'LeftToeBase', 'RightToeBase'" in info.value.found
+
+
+# ---- text and syntax, each compared with the plain file ----------------------------------------
+
+def plain_text() -> str:
+    return rigs.rig_text(ROOT[:4], {k: v[:4] for k, v in LOCAL.items()})
+
+
+TEXT_CASES = {
+    "utf8_bom": lambda t: codecs.BOM_UTF8 + t.encode(),
+    "utf16_bom": lambda t: t.encode("utf-16"),
+    "utf16_no_bom": lambda t: t.encode("utf-16-le"),
+    "latin1_name": lambda t: t.replace("LeftHand", "LeftHand\xe9").encode("latin-1"),
+    "cp1252_name": lambda t: t.replace("JOINT Head", "JOINT Head\u2019s").encode("cp1252"),
+    "cr_only_line_ends": lambda t: t.replace("\n", "\r").encode(),
+    "crlf_line_ends": lambda t: t.replace("\n", "\r\n").encode(),
+    "lower_case_keywords": lambda t: t.replace("End Site", "End site").replace("HIERARCHY", "hierarchy").replace(
+        "CHANNELS", "channels").replace("OFFSET", "Offset").replace("MOTION", "Motion").replace(
+        "Frame Time:", "frame time:").replace("Xrotation", "XROTATION").encode(),
+    "biped_names_with_spaces": lambda t: t.replace("JOINT LeftUpLeg", "JOINT Bip01 L Thigh").replace(
+        "JOINT RightUpLeg", "JOINT Bip01 R Thigh").encode(),
+}
+RENAMED = {  # the joints a case renames, for the user's map
+    "biped_names_with_spaces": {"LeftUpLeg": "Bip01 L Thigh", "RightUpLeg": "Bip01 R Thigh"},
+    "latin1_name": {"LeftHand": "LeftHand\xe9"},
+    "cp1252_name": {"Head": "Head\u2019s"},
+}
+
+
+@pytest.mark.parametrize("case", sorted(TEXT_CASES))
+def test_text_variants_read_as_the_plain_file(tmp_path, case):
+    plain = tmp_path / "plain.bvh"
+    plain.write_text(plain_text())
+    path = tmp_path / f"{case}.bvh"
+    path.write_bytes(TEXT_CASES[case](plain_text()))
+    if case in RENAMED:
+        [seq] = load_bvh(path, joint_map=write_map(tmp_path / "renamed.toml", RENAMED[case]))
+        assert set(RENAMED[case].values()) <= set(bvh_forward_kinematics(read_bvh(path)).names)
+    else:
+        [seq] = load_bvh(path)
+    [expected] = load_bvh(plain)
+    assert np.allclose(seq.body_pose, expected.body_pose, atol=1e-5)
+    notes = " ".join(seq.import_report["notes"])
+    if "utf16" in case:
+        assert "UTF-16" in notes
+    if case in ("latin1_name", "cp1252_name"):
+        assert "not UTF-8" in notes
+
+
+@pytest.mark.parametrize("declared", [3, 5, 6])
+def test_a_frame_count_that_disagrees_reads_what_is_there_and_says_so(tmp_path, declared):
+    path = tmp_path / "count.bvh.gz"
+    text = rigs.rig_text(ROOT[:4], {k: v[:4] for k, v in LOCAL.items()}, frames_declared=declared)
+    path.write_bytes(gzip.compress(text.encode()))
+    [seq] = load_bvh(path)
+    assert len(seq) == 4
+    assert seq.import_report["notes"] == [f"the header says {declared} frames, the file holds 4: read 4"]
+
+
+def test_an_asf_and_amc_with_latin1_bytes_in_comments_read(tmp_path):
+    asf = (SAMPLE / "cmu/test.asf").read_bytes()
+    (tmp_path / "test.asf").write_bytes(b"# Aufnahme: Bj\xf6rn (HDM05)\n" + asf)
+    amc = gzip.decompress((SAMPLE / "cmu/test.amc.gz").read_bytes()).decode()  # CR LF line ends, as released
+    three = amc.split("\r\n4\r\n")[0]
+    (tmp_path / "test.amc").write_bytes(b"# Gel\xe4nde\r\n" + three.encode() + b"\r\n")
+    [seq] = load_amc(tmp_path / "test.amc")
+    assert len(seq) == 3
+    assert any("not UTF-8" in n for n in seq.import_report["notes"])
+    [full] = load_amc(SAMPLE / "cmu/test.amc.gz", step=1)
+    assert np.allclose(seq.body_pose, full.body_pose[:3], atol=1e-5)
+
+
+def test_joint_names_with_spaces_survive_the_map(tmp_path):
+    names = {"LeftUpLeg": "Bip01 L Thigh", "RightUpLeg": "Bip01 R Thigh", "Hips": "Bip01 Pelvis"}
+    path = tmp_path / "biped.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL, names=names))
+    motion = bvh_forward_kinematics(read_bvh(path))
+    assert motion.names[0] == "Bip01 Pelvis"
+    jmap = load_joint_map(write_map(tmp_path / "biped.toml", names))
+    assert resolve_joints(motion, replace(jmap))[0] == 0
