@@ -62,7 +62,7 @@ FRAME_COUNTERS: dict[str, Callable[..., PoseSequence | list[PoseSequence] | None
     "motionx": read_motionx,
     "canonical": load_pose_file,
 }
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2  # 2: entries carry the mocap import report
 
 
 @dataclass(frozen=True)
@@ -83,12 +83,24 @@ def _as_manifest(manifest: Manifest | str | os.PathLike) -> Manifest:
 
 
 def plan_files(manifest: Manifest, root: Path) -> tuple[list[FileTask], dict[str, list[str]]]:
-    """The file tasks of every source in manifest order, and the globs of each source that matched nothing."""
+    """The file tasks of every source in manifest order, and the globs of each source that matched nothing.
+
+    A file matched by two sources is a PoseDataError naming both (it would be stored twice).
+    """
     if not root.is_dir():
         raise PoseDataError(str(root), "root", "an existing data directory", "no such directory")
-    tasks, unmatched = [], {}
+    tasks, unmatched, owner = [], {}, {}
     for spec in manifest.sources:
         files, unmatched[spec.name] = find_source_files(spec, root)
+        for p in files:
+            rel = p.relative_to(root).as_posix()
+            if rel in owner:
+                raise PoseDataError(
+                    str(manifest.path), f"sources.{spec.name}.files",
+                    f"globs that match no file of another source (or an `exclude` in one of them)",
+                    f"{rel!r}, which sources.{owner[rel]}.files matches too",
+                )
+            owner[rel] = spec.name
         options = spec.loader_options(root)
         tasks += [
             FileTask(spec.name, spec.kind, p, p.relative_to(root).as_posix(), options, spec.rate, spec.dedup_deg)
@@ -138,7 +150,18 @@ def _scan_file(task: FileTask) -> dict:
         "sequences": len(seqs),
         "frames": sum(len(s) for s in seqs),
         "frames_at_rate": sum(math.ceil(len(s) / task.rate) for s in seqs),
-    }
+    } | _import_entry(seqs)
+
+
+def _import_entry(seqs: list[PoseSequence]) -> dict:
+    """What a mocap loader recognised and checked (``PoseSequence.import_report``), for the file's report entry."""
+    reports = [s.import_report for s in seqs if s.import_report is not None]
+    if not reports:
+        return {}
+    entry = {"import": reports[0] if len(reports) == 1 else reports}
+    if not all(r.get("plausible", True) for r in reports):
+        entry["implausible_kept"] = 1
+    return entry
 
 
 def _load_file(task: FileTask) -> list[PoseSequence]:
@@ -190,7 +213,7 @@ def _build_file(job: tuple[FileTask, Path | None]) -> tuple[dict, list[PoseSeque
         "frames_at_rate": at_rate,
         "duplicates_removed": removed,
         "frames": at_rate - removed,
-    }
+    } | _import_entry(seqs)
     if key:
         if seqs:
             save_pose_file(cache / f"{key}.npz", seqs)
@@ -233,6 +256,7 @@ def _source_summary(manifest: Manifest, entries: Iterable[dict], unmatched: dict
             "kind": spec.kind, "rate": spec.rate, "dedup_deg": spec.dedup_deg,
             "expected_frames": spec.expected_frames, "expected_files": spec.expected_files,
             "files_found": 0, "files_ok": 0, "files_empty": 0, "files_bad": 0, "sequences": 0,
+            "implausible_kept": 0,
             "unmatched_globs": unmatched.get(spec.name, []),
         } | {c: 0 for c in counts}
         for spec in manifest.sources
@@ -241,7 +265,7 @@ def _source_summary(manifest: Manifest, entries: Iterable[dict], unmatched: dict
         row = summary[entry["source"]]
         row["files_found"] += 1
         row[f"files_{entry['status']}"] += 1
-        for c in ("sequences", *counts):
+        for c in ("sequences", "implausible_kept", *counts):
             row[c] += entry.get(c, 0)
     return summary
 
@@ -264,7 +288,8 @@ def scan_manifest(
     Returns:
         The scan report (JSON-serialisable): per source the files found, readable, empty
         (shape-only) and bad, frames raw and after the rate next to ``expected_frames``, the
-        globs that matched nothing; and the list of bad files with their errors.
+        globs that matched nothing; the list of bad files with their errors; ``imports``, per
+        mocap file what was recognised and checked; ``implausible_kept_files``.
     """
     manifest = _as_manifest(manifest)
     data_root = manifest.resolve_root(root)
@@ -278,6 +303,8 @@ def scan_manifest(
         "sources": _source_summary(manifest, entries, unmatched, ("frames", "frames_at_rate")),
         "bad_files": [e for e in entries if e["status"] == "bad"],
         "skipped_files": [_skipped(e) for e in entries if e["status"] == "empty"],
+        "implausible_kept_files": _implausible(entries),
+        "imports": _imports(entries),
     }
 
 
@@ -303,8 +330,11 @@ def build_pose_store(
     Returns:
         The build report (also saved in the store): per source files found / ok / empty /
         bad, sequences, frames after the rate, duplicates removed, frames kept and the
-        expectations; ``bad_files`` with each error; the split; ``written`` (False when no
-        frame could be loaded, in which case nothing is written).
+        expectations, ``implausible_kept`` (files kept under ``keep_implausible``); ``bad_files``
+        with each error; ``imports``: per mocap file its map, up axis, unit, the joints whose rest
+        correction came from the geometry and the plausibility gate's measures;
+        ``implausible_kept_files`` with the gate's reasons; the split; ``written`` (False when no
+        frame could be loaded, in which case nothing is written and no ``OUT.parts/`` is left).
     """
     start = time.perf_counter()
     manifest = _as_manifest(manifest)
@@ -328,6 +358,8 @@ def build_pose_store(
             "sources": _source_summary(manifest, entries, unmatched, ("frames_at_rate", "duplicates_removed", "frames")),
             "bad_files": [e for e in entries if e["status"] == "bad"],
             "skipped_files": [_skipped(e) for e in entries if e["status"] == "empty"],
+            "implausible_kept_files": _implausible(entries),
+            "imports": _imports(entries),
             "files_from_resume_cache": sum(bool(e.get("cached")) for e in entries),
             "split": _split_summary(pieces, manifest.split),
             "sequences": len(pieces),
@@ -338,12 +370,30 @@ def build_pose_store(
         }
         if report["frames"] == 0:
             writer.discard()
+            if cache:
+                shutil.rmtree(cache, ignore_errors=True)  # nothing was loaded: no resume folder left behind
             return report
         report["written"] = True
         writer.report = {k: v for k, v in report.items() if k not in RUN_ONLY_KEYS}
     if cache:
         shutil.rmtree(cache, ignore_errors=True)
     return report
+
+
+def _imports(entries: list[dict]) -> list[dict]:
+    """Per mocap file: what its loader recognised (map, up axis, unit, rest corrections) and the gate's measures."""
+    return [{"source": e["source"], "file": e["file"], "import": e["import"]} for e in entries if "import" in e]
+
+
+def _implausible(entries: list[dict]) -> list[dict]:
+    """Files kept under ``keep_implausible`` although they failed the plausibility gate, with its reasons."""
+    out = []
+    for e in entries:
+        if e.get("implausible_kept"):
+            reports = e["import"] if isinstance(e["import"], list) else [e["import"]]
+            problems = [p for r in reports for p in r["plausibility"]["problems"]]
+            out.append({"source": e["source"], "file": e["file"], "problems": problems})
+    return out
 
 
 def _skipped(entry: dict) -> dict:

@@ -94,6 +94,9 @@ def _print_problems(report: dict) -> None:
             print(f"missing: source {name}: no file matches {glob!r}")
     for bad in report["bad_files"]:
         print(f"bad file (source {bad['source']}): {bad['error']}")
+    for kept in report.get("implausible_kept_files", []):
+        print(f"kept although implausible (source {kept['source']}, keep_implausible): {kept['file']}: "
+              + "; ".join(kept["problems"]))
 
 
 def _save_json(path: Path | None, report: dict) -> None:

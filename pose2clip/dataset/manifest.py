@@ -26,13 +26,14 @@ Schema ``pose2clip.manifest/1`` (documented in docs/formats.md)::
 
 from __future__ import annotations
 
+import inspect
 import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.registry import LOADERS
+from pose2clip.sources.registry import LOADERS, get_loader
 
 SCHEMA = "pose2clip.manifest/1"
 _TOP_KEYS = {"schema", "name", "description", "root", "split", "sources"}
@@ -158,11 +159,22 @@ def _source(where: str, name: str, table: object) -> SourceSpec:
     paths = table.get("paths", {})
     _expect(where, f"{key}.paths", isinstance(paths, dict) and all(_is_relative(v) for v in paths.values()),
             "a table of file paths relative to the root", paths)
+    allowed = loader_options(kind)
+    for table_name, given in (("options", options), ("paths", paths)):
+        unknown = sorted(set(given) - set(allowed))
+        _expect(where, f"{key}.{table_name}.{unknown[0] if unknown else ''}", not unknown,
+                f"an option of the {kind!r} loader, one of {allowed}", "an unknown option")
     return SourceSpec(
         name=name, kind=kind, files=tuple(files), exclude=tuple(exclude), rate=rate, dedup_deg=float(dedup),
         expected_frames=table.get("expected_frames"), expected_files=table.get("expected_files"),
         options=dict(options), paths=dict(paths),
     )
+
+
+def loader_options(kind: str) -> list[str]:
+    """The keyword options a source kind's loader takes from a manifest (its parameters but the path and ``step``)."""
+    parameters = inspect.signature(get_loader(kind)).parameters
+    return sorted(name for name in list(parameters)[1:] if name not in RESERVED_OPTIONS)
 
 
 def find_source_files(spec: SourceSpec, root: Path) -> tuple[list[Path], list[str]]:
