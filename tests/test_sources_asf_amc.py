@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 from pose2clip.sources.asf_amc import INCH, asf_forward_kinematics, load_amc, parse_amc, parse_asf
 from pose2clip.formats.errors import PoseDataError
 from pose2clip.skeleton import forward_kinematics, joint_index
+from pose2clip.sources.joint_maps import load_joint_map
 from pose2clip.sources.registry import load
 
 # A CMU-named skeleton (inches x 0.45), y-up, facing +z, its left at +x, arms straight out.
@@ -203,8 +204,13 @@ def test_map_errors_name_the_joint(tmp_path):
     (tmp_path / "test.asf").write_text(asf_text().replace("ltoes", "ltoe"))
     path.write_text(amc_text([{}]).replace("ltoes", "ltoe"))
     with pytest.raises(PoseDataError, match="ltoes") as info:
-        load_amc(path)
+        load_amc(path, joint_map="cmu_asf")
     assert info.value.field == "joint 'ltoes'"
+    # Given no map, the skeleton is recognised from its shape (CMU's bones but one).
+    [seq] = load_amc(path)
+    report = seq.import_report
+    assert report["joint_map_from"].startswith("recognised") and report["joints"]["left_foot"] == "ltoe"
+    assert report["joints"] == dict(load_joint_map("cmu_asf").joints, left_foot="ltoe")
     bad_map = tmp_path / "bad.toml"
     bad_map.write_text('format = "asf"\n[joints]\npelvis = "root"\nleft_hand = "lhand"\n')
     with pytest.raises(PoseDataError) as info:

@@ -227,9 +227,17 @@ def test_corrupt_gzip_and_missing_joints(tmp_path):
     with pytest.raises(PoseDataError, match="LeftToeBase") as info:
         load_bvh(path, joint_map="mixamo")
     assert info.value.field == "joint 'LeftToeBase'"
-    with pytest.raises(PoseDataError) as info:
-        load_bvh(path)  # no shipped map fits
-    assert info.value.field == "joint names" and "mixamo" in info.value.found
+    [seq] = load_bvh(path)  # no shipped map fits: the skeleton is recognised from its shape
+    report = seq.import_report
+    assert report["joint_map_from"].startswith("recognised") and report["joints"]["left_foot"] == "LeftToe"
+    assert report["shipped_maps_lacking"]["mixamo"] == ["LeftToeBase"]
+    three = "\n".join(["HIERARCHY", "ROOT A", "{", "OFFSET 0 0 0", "CHANNELS 3 Xrotation Yrotation Zrotation",
+                        "JOINT B", "{", "OFFSET 0 1 0", "CHANNELS 3 Xrotation Yrotation Zrotation", "End Site",
+                        "{", "OFFSET 0 1 0", "}", "}", "}", "MOTION", "Frames: 1", "Frame Time: 0.1", "0 0 0 0 0 0"])
+    path.write_text(three + "\n")
+    with pytest.raises(PoseDataError, match="humanoid") as info:
+        load_bvh(path)  # not a humanoid: refused, naming how to pass a map
+    assert info.value.field == "joint names" and "options = { joint_map" in info.value.expected
 
 
 def test_registered_as_the_bvh_source():

@@ -34,6 +34,7 @@ from pose2clip.sources.joint_maps import JointMap, check_map_format, load_joint_
 from pose2clip.sources.mocap_text import read_mocap_text
 from pose2clip.sources.orientation import orient
 from pose2clip.sources.retarget import SkeletonMotion, resolve_joints, retarget_sequence
+from pose2clip.sources.rig_recognition import find_joint_map
 
 INCH = 0.0254  # metres
 CMU_FPS = 120.0  # the CMU database's capture rate; AMC files carry no frame rate
@@ -475,7 +476,7 @@ def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton, notes: list[str] | 
 def load_amc(
     path: str | os.PathLike,
     skeleton: str | os.PathLike | None = None,
-    joint_map: str | os.PathLike | JointMap = "cmu_asf",
+    joint_map: str | os.PathLike | JointMap | None = None,
     fps: float = CMU_FPS,
     source: str = "cmu",
     step: int = 1,
@@ -487,7 +488,9 @@ def load_amc(
     Args:
         path: the motion file.
         skeleton: its ASF file; default found by CMU convention (``find_skeleton``).
-        joint_map: a shipped map's name, a map file, or a loaded ``JointMap`` (made for ASF).
+        joint_map: a shipped map's name, a map file, or a loaded ``JointMap`` (made for ASF);
+            None: ``cmu_asf`` when the skeleton has its bones, else the map recognised from the
+            skeleton (``rig_recognition.find_joint_map``).
         fps: the capture rate (AMC files carry none; CMU's is 120).
         source: the provenance source name.
         step: keep every ``step``-th frame (before the costly canonicalisation); ``frame``
@@ -504,11 +507,15 @@ def load_amc(
     asf = read_asf(skeleton_path, notes)
     notes = [f"{skeleton_path.name}: {n}" for n in notes]
     motion = read_amc(path, asf, notes)
-    jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
-    check_map_format(jmap, "asf")
     posed = replace(asf_forward_kinematics(asf, motion, fps), file=str(path)).every(step)
+    if joint_map is None:
+        jmap, found = find_joint_map(posed, "asf")
+    else:
+        jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
+        found = {"joint_map_from": f"given: {jmap.name!r} ({jmap.path})"}
+    check_map_format(jmap, "asf")
     posed, report = orient(posed, resolve_joints(posed, jmap), up, 1.0)
-    report |= {"unit": f"ASF length multiplier {asf.length_unit:g} ({asf.metres_per_unit:.5f} m per unit)",
+    report = found | report | {"unit": f"ASF length multiplier {asf.length_unit:g} ({asf.metres_per_unit:.5f} m per unit)",
                "notes": notes}
     sequence = path.name.removesuffix(".gz").removesuffix(".amc")
     frame = (motion.frames - motion.frames[0])[::step]

@@ -25,10 +25,11 @@ from scipy.spatial.transform import Rotation
 
 from pose2clip.formats.canonical import PoseSequence
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.joint_maps import JointMap, available_maps, check_map_format, load_joint_map
+from pose2clip.sources.joint_maps import JointMap, check_map_format, load_joint_map
 from pose2clip.sources.mocap_text import read_mocap_text
 from pose2clip.sources.orientation import orient
-from pose2clip.sources.retarget import SkeletonMotion, missing_joints, resolve_joints, retarget_sequence
+from pose2clip.sources.retarget import SkeletonMotion, resolve_joints, retarget_sequence
+from pose2clip.sources.rig_recognition import find_joint_map
 
 CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 CHANNEL_NAMES = {c.lower(): c for c in CHANNELS}  # channel names are read in any case
@@ -277,22 +278,8 @@ def read_bvh(path: str | os.PathLike) -> BvhFile:
 
 
 def choose_joint_map(motion: SkeletonMotion) -> JointMap:
-    """The first shipped BVH map whose joints the file all has; PoseDataError otherwise."""
-    problems = []
-    for name in available_maps("bvh"):
-        jmap = load_joint_map(name)
-        missing = missing_joints(motion, jmap)
-        if missing:
-            problems.append(f"{name} lacks {missing}")
-            continue
-        resolve_joints(motion, jmap)
-        return jmap
-    raise PoseDataError(
-        motion.file, "joint names",
-        f"the joints of a shipped BVH map {available_maps('bvh')} (or a map of your own: options = {{ joint_map = "
-        f"\"my_rig.toml\" }} in a manifest, joint_map= in Python)",
-        "; ".join(problems),
-    )
+    """The first shipped BVH map whose joints the file all has, else the map ``rig_recognition`` finds."""
+    return find_joint_map(motion)[0]
 
 
 def load_bvh(
@@ -308,8 +295,9 @@ def load_bvh(
 
     Args:
         path: the motion file.
-        joint_map: a shipped map's name, a map file, a ``JointMap``, or None to pick the
-            shipped BVH map whose joint names the file has.
+        joint_map: a shipped map's name, a map file, a ``JointMap``, or None: the shipped BVH
+            map whose joint names the file has, else the map recognised from the skeleton
+            (``find_joint_map``).
         up: the file's vertical axis ("y", "z", "-y", "x", ...); None or "auto": found from the
             motion (``orientation.resolve_up``); a declared axis the motion contradicts is an error.
         length_scale: metres per file unit (only the un-canonicalised joint positions use it);
@@ -325,12 +313,13 @@ def load_bvh(
     frame = np.arange(len(motion))[::step]
     motion = motion.every(step)
     if joint_map is None:
-        jmap = choose_joint_map(motion)
+        jmap, found = find_joint_map(motion)
     else:
         jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
+        found = {"joint_map_from": f"given: {jmap.name!r} ({jmap.path})"}
     check_map_format(jmap, "bvh")
     motion, report = orient(motion, resolve_joints(motion, jmap), up, length_scale)
-    report["notes"] = list(bvh.notes)
+    report = found | report | {"notes": list(bvh.notes)}
     sequence = path.name.removesuffix(".gz").removesuffix(".bvh")
     return [retarget_sequence(motion, jmap, source, sequence, frame=frame, keep_implausible=keep_implausible,
                               report=report)]

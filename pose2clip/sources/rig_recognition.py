@@ -1,0 +1,281 @@
+"""Recognising a humanoid rig without a hand-written map: from its topology and geometry.
+
+Names differ in every convention (Mixamo ``LeftUpLeg``, CMU ``lfemur``, Bandai Namco
+``UpperLeg_L``, 3ds Max Biped ``Bip01 L Thigh``, MakeHuman ``thigh.L``, DAZ ``lThighBend``,
+Xsens ``RightUpperLeg``, Rokoko, Perception Neuron, Unreal ``thigh_l``, Unity humanoids,
+namespaces and prefixes); the body's shape does not. The recogniser works on the skeleton's tree
+and its bone lengths (the median over the motion of each joint's distance to its parent, right
+whatever the bone-axis convention):
+
+1. **Pelvis**: the joint nearest the root where two limbs of equal reach (the legs) leave
+   beside a third, longer branch (the spine). A near ancestor named ``pelvis``/``hips`` is
+   preferred (3ds Max Biped hangs the thighs off ``Bip01 Spine``).
+2. **Arms**: in the spine branch, the pair of sibling subtrees of equal reach (at least half a
+   leg's); **head**: the end of the longest path from the pelvis outside the arms.
+3. **Chains**: along each leg (hip to toe), arm (collar to wrist: the first joint where the
+   fingers branch) and the spine (pelvis to head), the joints are chosen whose share of the
+   chain's length is nearest SMPL's (``LEG``, ``ARM``, ``SPINE``); joints that coincide with
+   their parent (CMU's ``LHipJoint``) and twist joints in between are passed over. End Sites and
+   joints named ``*_end``, ``*Nub``, ``*Top``, ``*Tip`` are never mapped.
+4. **Left and right** from the motion: the legs' and arms' sides follow
+   ``(up x forward) . (a - b)``, with up from pelvis to head and forward from ankle to toe.
+
+What was recognised and how goes into the import report (``describe``).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from pose2clip.formats.errors import PoseDataError
+from pose2clip.sources.joint_maps import JointMap, available_maps, load_joint_map
+from pose2clip.sources.retarget import missing_joints, resolve_joints
+
+# SMPL's shares of chain length (measured on the neutral body's rest joints).
+LEG = {"left_knee": 0.41, "left_ankle": 0.85, "left_foot": 1.0}
+ARM = {"left_shoulder": 0.20, "left_elbow": 0.61}  # from the collar
+ARM_WITHOUT_COLLAR = {"left_shoulder": 0.0, "left_elbow": 0.51}
+SPINE = {"spine1": 0.18, "spine2": 0.385, "spine3": 0.48, "neck": 0.744}
+SKIP_COST = 0.25  # share of a chain: leaving a target unmapped costs this much
+END_NAME = re.compile(r"(_end$|end$|nub$|top$|tip$|_end_|site$)", re.IGNORECASE)
+PELVIS_NAME = re.compile(r"(pelvis|hips?$)", re.IGNORECASE)
+HEAD_NAME = re.compile(r"head$", re.IGNORECASE)
+
+
+class Skeleton:
+    """A skeleton's tree with its bone lengths (median over the motion)."""
+
+    def __init__(self, motion) -> None:
+        self.motion = motion
+        self.names = motion.names
+        self.parents = motion.parents
+        n = len(self.names)
+        self.children: list[list[int]] = [[] for _ in range(n)]
+        for i, p in enumerate(self.parents):
+            if p >= 0:
+                self.children[p].append(i)
+        pos = motion.positions
+        self.length = np.zeros(n)
+        for i, p in enumerate(self.parents):
+            if p >= 0:
+                self.length[i] = float(np.median(np.linalg.norm(pos[:, i] - pos[:, p], axis=-1)))
+        self.reach = np.zeros(n)  # longest path length below each joint
+        for i in reversed(range(n)):
+            for c in self.children[i]:
+                self.reach[i] = max(self.reach[i], self.length[c] + self.reach[c])
+        self.size = max(float(self.reach[0]), 1e-9)
+
+    def is_end(self, i: int) -> bool:
+        """An End Site or a joint named as an end whose children are ends too (never mapped)."""
+        return bool(END_NAME.search(self.short(i))) and all(self.is_end(c) for c in self.children[i])
+
+    def short(self, i: int) -> str:
+        """The name without a namespace or path (``mixamorig:Hips`` -> ``Hips``)."""
+        return re.split(r"[:|]", self.names[i])[-1]
+
+    def descendants(self, i: int) -> set[int]:
+        out, stack = set(), [i]
+        while stack:
+            j = stack.pop()
+            out.add(j)
+            stack.extend(self.children[j])
+        return out
+
+    def branch_reach(self, c: int) -> float:
+        return self.length[c] + self.reach[c]
+
+    def path_down(self, start: int, stop_at_branch: bool = False) -> list[int]:
+        """From ``start`` along the child of largest reach to a leaf (or to a joint whose children branch)."""
+        path = [start]
+        while True:
+            real = [c for c in self.children[path[-1]] if not self.is_end(c)]
+            if not real or (stop_at_branch and len(real) >= 2 and len(path) > 1):
+                return path
+            path.append(max(real, key=self.branch_reach))
+
+    def path_between(self, top: int, bottom: int) -> list[int]:
+        path = [bottom]
+        while path[-1] != top:
+            path.append(self.parents[path[-1]])
+        return path[::-1]
+
+    def shares(self, path: list[int]) -> np.ndarray:
+        """Each joint's share of the path's length (0 at its start, 1 at its end)."""
+        cumulative = np.cumsum([0.0] + [self.length[j] for j in path[1:]])
+        return cumulative / max(cumulative[-1], 1e-9)
+
+
+def _pair(skeleton: Skeleton, parent: int, minimum: float) -> tuple[int, int] | None:
+    """The two children of ``parent`` whose branches have the most nearly equal reach (each >= minimum)."""
+    kids = [c for c in skeleton.children[parent] if skeleton.branch_reach(c) >= minimum]
+    best, score = None, 0.0
+    for i, a in enumerate(kids):
+        for b in kids[i + 1:]:
+            ra, rb = skeleton.branch_reach(a), skeleton.branch_reach(b)
+            ratio = min(ra, rb) / max(ra, rb)
+            if ratio > 0.8 and ratio * min(ra, rb) > score:
+                best, score = (a, b), ratio * min(ra, rb)
+    return best
+
+
+def _ordered_match(shares: np.ndarray, targets: dict[str, float], first: int = 1) -> dict[str, int]:
+    """Positions in a path (index >= first, increasing) for each target share; least total distance, skips allowed."""
+    names, goals = list(targets), list(targets.values())
+    n, m = len(shares), len(goals)
+    cost = np.full((m + 1, n + 1), np.inf)
+    cost[0, first:] = 0.0
+    choice = {}
+    for i in range(1, m + 1):
+        for j in range(first, n + 1):
+            skip = cost[i - 1, j] + SKIP_COST  # target i-1 unmapped; positions used so far < j
+            take = np.inf
+            if j > first and np.isfinite(cost[i - 1, j - 1]):
+                take = cost[i - 1, j - 1] + abs(shares[j - 1] - goals[i - 1])
+            carry = cost[i, j - 1] if j > first else np.inf
+            best = min(skip, take, carry)
+            cost[i, j] = best
+            choice[i, j] = "skip" if best == skip else "take" if best == take else "carry"
+    out, i, j = {}, m, n
+    while i > 0:
+        step = choice[i, j]
+        if step == "take":
+            out[names[i - 1]] = j - 1
+            i, j = i - 1, j - 1
+        elif step == "skip":
+            i -= 1
+        else:
+            j -= 1
+    return out
+
+
+def _side_sign(motion, a: int, b: int, pelvis: int, top: int, feet: list[tuple[int, int]]) -> float:
+    """Median over frames of (up x forward) . (a - b): positive when ``a`` is on the body's left."""
+    pos = motion.positions
+    up = pos[:, top] - pos[:, pelvis]
+    forward = sum(pos[:, toe] - pos[:, ankle] for ankle, toe in feet)
+    return float(np.median(np.sum(np.cross(up, forward) * (pos[:, a] - pos[:, b]), axis=-1)))
+
+
+def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
+    """A joint map for a humanoid skeleton found from its topology and geometry, and how it was found.
+
+    Raises PoseDataError on field ``joint names`` when the skeleton has no two legs and two arms
+    off a spine.
+    """
+    sk = Skeleton(motion)
+    where = motion.file
+
+    def refuse(why: str) -> PoseDataError:
+        return PoseDataError(
+            where, "joint names",
+            "a humanoid skeleton (two legs and a spine off a pelvis, two arms off the spine, a head), or a map of "
+            "your own: options = { joint_map = \"my_rig.toml\" } in a manifest, joint_map= in Python",
+            why + f"; the file has {list(motion.names)}",
+        )
+
+    pelvis, legs = None, None
+    for i in range(len(sk.names)):  # parents come first: the first fit is the nearest the root
+        pair = _pair(sk, i, 0.2 * sk.size)
+        others = [c for c in sk.children[i] if pair and c not in pair and sk.branch_reach(c) > 0.3 * sk.size]
+        if pair and others:
+            pelvis, legs = i, pair
+            break
+    if pelvis is None:
+        raise refuse("no joint where two legs and a spine branch")
+    spine_root = max((c for c in sk.children[pelvis] if c not in legs), key=sk.branch_reach)
+    named = [a for a in (sk.parents[pelvis], sk.parents[sk.parents[pelvis]] if sk.parents[pelvis] >= 0 else -1)
+             if a >= 0 and PELVIS_NAME.search(sk.short(a))]
+    driver = named[0] if named and not PELVIS_NAME.search(sk.short(pelvis)) else pelvis
+    leg_reach = min(sk.branch_reach(c) for c in legs)
+    arms, arm_parent = None, None
+    for j in sorted(sk.descendants(spine_root)):
+        pair = _pair(sk, j, 0.5 * leg_reach)
+        if pair and (arms is None or min(map(sk.branch_reach, pair)) > min(map(sk.branch_reach, arms))):
+            arms, arm_parent = pair, j
+    if arms is None:
+        raise refuse("no two arms off the spine")
+    arm_joints = sk.descendants(arms[0]) | sk.descendants(arms[1])
+    rest = [j for j in sk.descendants(spine_root) if j not in arm_joints and not sk.is_end(j)]
+    heads = [j for j in rest if HEAD_NAME.search(sk.short(j))]
+    if heads:
+        head = min(heads, key=lambda j: len(sk.path_between(pelvis, j)))
+    else:
+        head = max(rest, key=lambda j: sum(sk.length[k] for k in sk.path_between(spine_root, j)))
+    spine_path = sk.path_between(pelvis, head)
+    if arm_parent not in spine_path:
+        raise refuse("the arms do not leave the pelvis-to-head chain")
+
+    joints: dict[str, int] = {"pelvis": driver, "head": head}
+    found = _ordered_match(sk.shares(spine_path)[:-1], SPINE)
+    joints |= {name: spine_path[k] for name, k in found.items()}
+    chains = {}
+    for limb, targets, roots in (("leg", LEG, legs), ("arm", ARM, arms)):
+        for root in roots:
+            start = root
+            if limb == "leg":  # the hip: the first joint away from the pelvis (CMU's LHipJoint sits on it)
+                while sk.length[start] < 0.02 * sk.size and sk.children[start]:
+                    start = max(sk.children[start], key=sk.branch_reach)
+            path = sk.path_down(start, stop_at_branch=limb == "arm")
+            if limb == "arm" and len(path) < 4:  # no clavicle: the branch starts at the upper arm
+                chains[root] = (path, _ordered_match(sk.shares(path)[:-1], ARM_WITHOUT_COLLAR, first=0))
+            else:
+                chains[root] = (path, _ordered_match(sk.shares(path), targets))
+    feet = []
+    for root in legs:
+        path, found = chains[root]
+        if "left_ankle" in found and "left_foot" in found:
+            feet.append((path[found["left_ankle"]], path[found["left_foot"]]))
+    top = joints.get("neck", head)
+    sides = "motion"
+    order = {}
+    for limb, pair in (("leg", legs), ("arm", arms)):
+        # the hips, and the shoulders (collars may start at one point, as CMU's do)
+        first = tuple(chains[root][0][min(1 if limb == "arm" else 0, len(chains[root][0]) - 1)] for root in pair)
+        if len(feet) == 2:
+            sign = _side_sign(motion, first[0], first[1], pelvis, top, feet)
+        else:
+            sides = "names"
+            sign = 1.0 if re.search(r"(^|[^a-z])l|left", sk.short(pair[0]), re.IGNORECASE) else -1.0
+        order[limb] = pair if sign > 0 else pair[::-1]
+    for limb in ("leg", "arm"):
+        for side, root in zip(("left", "right"), order[limb]):
+            path, found = chains[root]
+            if limb == "leg":
+                joints[f"{side}_hip"] = path[0]
+            else:
+                if len(path) >= 4:
+                    joints[f"{side}_collar"] = path[0]
+                joints[f"{side}_wrist"] = path[-1]
+            for name, k in found.items():
+                joints[name.replace("left", side)] = path[k]
+    unique = {}
+    for smpl, j in joints.items():
+        if j in unique.values():
+            continue
+        unique[smpl] = j
+    jmap = JointMap(
+        name="recognised", format=fmt, joints={k: motion.names[v] for k, v in unique.items()},
+        path=f"{where} (recognised)", description="found from the skeleton's topology and geometry",
+    )
+    how = {"joint_map_from": "recognised from the skeleton's topology and bone lengths", "sides_from": sides,
+           "joints": dict(jmap.joints)}
+    return jmap, how
+
+
+def find_joint_map(motion: SkeletonMotion, fmt: str = "bvh") -> tuple[JointMap, dict]:
+    """A map for a file given none, and how it was found (for the import report).
+
+    A shipped map whose joint names the file all has comes first (its rigs import exactly as it
+    says); otherwise the skeleton's topology and bone lengths decide (``rig_recognition``).
+    """
+    tried = {}
+    for name in available_maps(fmt):
+        jmap = load_joint_map(name)
+        tried[name] = missing_joints(motion, jmap)
+        if not tried[name]:
+            resolve_joints(motion, jmap)
+            return jmap, {"joint_map_from": f"shipped map {name!r} (every joint it names is in the file)"}
+    jmap, how = recognise(motion, fmt)
+    return jmap, how | {"shipped_maps_lacking": tried}
