@@ -90,17 +90,30 @@ def walking_motion(frames: int = 24) -> tuple[np.ndarray, dict[str, np.ndarray]]
     return root, local
 
 
-def world_pose(root: np.ndarray, local: dict[str, np.ndarray]) -> tuple[dict, dict]:
-    """World rotations and positions (cm, y-up) of the T-pose rig posed by local rotations."""
+def world_pose(root: np.ndarray, local: dict[str, np.ndarray], extra=()) -> tuple[dict, dict]:
+    """World rotations and positions (cm, y-up) of the T-pose rig posed by local rotations.
+
+    ``extra``: joints ``(name, parent, offset)`` added to the skeleton (fingers, props, twist
+    joints); they keep their rest rotation.
+    """
+    names, parent, offset = extended(extra)
     rotations, positions = {}, {}
-    for n in NAMES:
-        p = PARENT[n]
+    for n in names:
+        p = parent[n]
         if p is None:
             rotations[n], positions[n] = local[n], root
         else:
-            rotations[n] = rotations[p] @ local[n]
-            positions[n] = positions[p] + rotations[p] @ OFFSET[n]
+            rotations[n] = rotations[p] @ local.get(n, np.eye(3)[None])
+            positions[n] = positions[p] + rotations[p] @ offset[n]
     return rotations, positions
+
+
+def extended(extra=()) -> tuple[list[str], dict, dict]:
+    """The skeleton's names (parents first), parents and offsets with extra joints added."""
+    names = list(NAMES) + [e[0] for e in extra]
+    parent = dict(PARENT) | {e[0]: e[1] for e in extra}
+    offset = dict(OFFSET) | {e[0]: np.array(e[2], float) for e in extra}
+    return names, parent, offset
 
 
 def bind_frames(kind: str, seed: int = 0) -> dict[str, np.ndarray]:
@@ -124,7 +137,7 @@ def bind_frames(kind: str, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, keyword_case=str,
-             frames_declared=None, seed=0, six_channels=False, top_root=None) -> str:
+             frames_declared=None, seed=0, six_channels=False, top_root=None, extra=()) -> str:
     """The BVH text of the motion under a rig convention (see the module docstring).
 
     ``six_channels``: every joint carries position channels (holding its offset), as the Bandai
@@ -132,26 +145,29 @@ def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, 
     """
     names = names or {}
     a = bind_frames(bind, seed)
-    rotations, positions = world_pose(root, local)
-    w = {n: world @ rotations[n] @ a[n] @ world.T for n in NAMES}
+    all_names, parent, offsets = extended(extra)
+    for e in extra:
+        a[e[0]] = a[e[1]]
+    rotations, positions = world_pose(root, local, extra)
+    w = {n: world @ rotations[n] @ a[n] @ world.T for n in all_names}
     lines = [keyword_case("HIERARCHY")]
 
     six = "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
 
     def offset_of(n: str) -> np.ndarray:
-        p = PARENT[n]
-        return np.zeros(3) if p is None else world @ a[p].T @ OFFSET[n] * scale
+        p = parent[n]
+        return np.zeros(3) if p is None else world @ a[p].T @ offsets[n] * scale
 
     def block(n: str, depth: int) -> None:
         pad = "  " * depth
-        p = PARENT[n]
+        p = parent[n]
         offset = offset_of(n)
         kind = keyword_case("ROOT") if p is None and top_root is None else keyword_case("JOINT")
         channels = six if p is None or six_channels else "3 Zrotation Xrotation Yrotation"
         lines.extend([f"{pad}{kind} {names.get(n, n)}", f"{pad}{{",
                       f"{pad}  {keyword_case('OFFSET')} {offset[0]:.6f} {offset[1]:.6f} {offset[2]:.6f}",
                       f"{pad}  {keyword_case('CHANNELS')} {channels}"])
-        children = [c for c in NAMES if PARENT[c] == n]
+        children = [c for c in all_names if parent[c] == n]
         for c in children:
             block(c, depth + 1)
         if not children:
@@ -169,11 +185,11 @@ def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, 
         block("Hips", 0)
     count = len(root) if frames_declared is None else frames_declared
     lines += [keyword_case("MOTION"), f"{keyword_case('Frames')}: {count}", f"{keyword_case('Frame Time')}: 0.033333"]
-    order = depth_first()
+    order = depth_first(parent=parent)
     for k in range(len(root)):
         values = [0.0] * 6 if top_root else []
         for n in order:
-            p = PARENT[n]
+            p = parent[n]
             rel = w[n][k] if p is None else w[p][k].T @ w[n][k]
             if p is None:
                 values += list(world @ positions[n][k] * scale)
@@ -186,9 +202,10 @@ def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, 
     return "\n".join(lines) + "\n"
 
 
-def depth_first(name: str = "Hips") -> list[str]:
+def depth_first(name: str = "Hips", parent: dict | None = None) -> list[str]:
     """The joints in the order the HIERARCHY lists them."""
-    return [name] + [j for c in NAMES if PARENT[c] == name for j in depth_first(c)]
+    parent = PARENT if parent is None else parent
+    return [name] + [j for c in parent if parent[c] == name for j in depth_first(c, parent)]
 
 
 def source_positions(root, local, world=np.eye(3)) -> dict[str, np.ndarray]:

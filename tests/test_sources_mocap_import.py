@@ -248,3 +248,76 @@ def test_joint_names_with_spaces_survive_the_map(tmp_path):
     assert motion.names[0] == "Bip01 Pelvis"
     jmap = load_joint_map(write_map(tmp_path / "biped.toml", names))
     assert resolve_joints(motion, replace(jmap))[0] == 0
+
+
+# ---- rigs recognised without a map ----------------------------------------------------------------
+
+def side_names(pattern: dict[str, str]) -> dict[str, str]:
+    """Names of a convention: ``{generic: name}`` with ``{s}``/``{S}``/``{side}`` filled for both sides."""
+    out = {}
+    for generic, name in pattern.items():
+        if "{" not in name:
+            out[generic] = name
+            continue
+        for side, s, big, word in (("Left", "l", "L", "Left"), ("Right", "r", "R", "Right")):
+            out[generic.replace("Left", side)] = name.format(s=s, S=big, side=word)
+    return out
+
+
+CONVENTIONS = {
+    "biped": ({"Hips": "Bip01 Pelvis", "Spine": "Bip01 Spine", "Spine1": "Bip01 Spine1", "Spine2": "Bip01 Spine2",
+               "Neck": "Bip01 Neck", "Head": "Bip01 Head", "LeftUpLeg": "Bip01 {S} Thigh", "LeftLeg": "Bip01 {S} Calf",
+               "LeftFoot": "Bip01 {S} Foot", "LeftToeBase": "Bip01 {S} Toe0", "LeftShoulder": "Bip01 {S} Clavicle",
+               "LeftArm": "Bip01 {S} UpperArm", "LeftForeArm": "Bip01 {S} Forearm", "LeftHand": "Bip01 {S} Hand"},
+              dict(top_root="Bip01")),
+    "unreal": ({"Hips": "pelvis", "Spine": "spine_01", "Spine1": "spine_02", "Spine2": "spine_03", "Neck": "neck_01",
+                "Head": "head", "LeftUpLeg": "thigh_{s}", "LeftLeg": "calf_{s}", "LeftFoot": "foot_{s}",
+                "LeftToeBase": "ball_{s}", "LeftShoulder": "clavicle_{s}", "LeftArm": "upperarm_{s}",
+                "LeftForeArm": "lowerarm_{s}", "LeftHand": "hand_{s}"}, dict(world=rigs.Y_UP_TO_Z_UP)),
+    "makehuman": ({"Hips": "hips", "Spine": "spine", "Spine1": "chest", "Spine2": "chest1", "Neck": "neck",
+                   "Head": "head", "LeftUpLeg": "thigh.{S}", "LeftLeg": "shin.{S}", "LeftFoot": "foot.{S}",
+                   "LeftToeBase": "toe.{S}", "LeftShoulder": "clavicle.{S}", "LeftArm": "upper_arm.{S}",
+                   "LeftForeArm": "forearm.{S}", "LeftHand": "hand.{S}"}, dict(world=rigs.Y_UP_TO_Z_UP, scale=0.1)),
+    "daz": ({"Hips": "hip", "Spine": "abdomenLower", "Spine1": "abdomenUpper", "Spine2": "chestLower",
+             "Neck": "neckLower", "Head": "head", "LeftUpLeg": "{s}ThighBend", "LeftLeg": "{s}Shin",
+             "LeftFoot": "{s}Foot", "LeftToeBase": "{s}Toe", "LeftShoulder": "{s}Collar", "LeftArm": "{s}ShldrBend",
+             "LeftForeArm": "{s}ForearmBend", "LeftHand": "{s}Hand"}, {}),
+    "xsens_mvn": ({"Hips": "Pelvis", "Spine": "L5", "Spine1": "L3", "Spine2": "T8", "Neck": "Neck", "Head": "Head",
+                   "LeftUpLeg": "{side}UpperLeg", "LeftLeg": "{side}LowerLeg", "LeftFoot": "{side}Foot",
+                   "LeftToeBase": "{side}Toe", "LeftShoulder": "{side}Shoulder", "LeftArm": "{side}UpperArm",
+                   "LeftForeArm": "{side}ForeArm", "LeftHand": "{side}Hand"}, dict(scale=10.0)),
+    "bandai_namco": ({k: v for k, v in BANDAI_NAMES.items()},
+                     dict(bind="plus_x", six_channels=True, top_root="joint_Root", seed=5)),
+    "names_that_say_nothing": ({n: f"j{i:02d}" for i, n in enumerate(rigs.NAMES)},
+                               dict(bind="plus_x", world=rigs.Y_UP_TO_Z_UP, scale=10.0, seed=6)),
+}
+FINGERS = [(f"{side}Hand{finger}{k}", f"{side}Hand" if k == 1 else f"{side}Hand{finger}{k - 1}",
+            ((1 if side == "Left" else -1) * (3 if k == 1 else 2.5), 0, (finger - 2.5) * 1.5))
+           for side in ("Left", "Right") for finger in range(1, 5) for k in (1, 2, 3)]
+EXTRAS = FINGERS + [("HeadTop_End", "Head", (0, 18, 0)), ("LeftToe_End", "LeftToeBase", (0, 0, 6)),
+                    ("RightToe_End", "RightToeBase", (0, 0, 6)), ("Prop1", "Hips", (0, 0, 8))]
+
+
+@pytest.mark.parametrize("convention", sorted(CONVENTIONS))
+def test_rigs_of_every_convention_are_recognised_without_a_map(tmp_path, reference, convention):
+    pattern, kw = CONVENTIONS[convention]
+    names = side_names(pattern) if convention != "names_that_say_nothing" else pattern
+    path = tmp_path / f"{convention}.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL, names=names, extra=EXTRAS, **kw))
+    [seq] = load_bvh(path)
+    report = seq.import_report
+    assert report["joint_map_from"].startswith("recognised") and report["plausible"]
+    generic = {v: k for k, v in names.items()}
+    assert {smpl: generic.get(joint, joint) for smpl, joint in report["joints"].items()} == rigs.SMPL_OF
+    world = kw.get("world", np.eye(3))
+    error = rigs.smpl_bone_error_deg(seq, rigs.source_positions(ROOT, LOCAL, world), world)
+    expected = rigs.smpl_bone_error_deg(reference, rigs.source_positions(ROOT, LOCAL))
+    assert abs(error - expected) < 0.5, (error, expected)
+
+
+def test_mixamo_names_keep_the_shipped_map(tmp_path):
+    path = tmp_path / "mixamo.bvh"
+    path.write_text(rigs.rig_text(ROOT[:4], {k: v[:4] for k, v in LOCAL.items()},
+                                  names={n: f"mixamorig:{n}" for n in rigs.NAMES}, extra=EXTRAS))
+    [seq] = load_bvh(path)
+    assert seq.import_report["joint_map_from"] == "shipped map 'mixamo' (every joint it names is in the file)"
