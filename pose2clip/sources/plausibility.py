@@ -5,11 +5,13 @@ canonicalisation) against the source's own joint positions (the file's forward k
 
 - **bone directions**: for every SMPL bone whose two ends are mapped (and of non-zero length in
   both skeletons), the angle between SMPL's bone and the source's segment between the mapped
-  joints, per frame. Aimed bones are laid exactly along the source; the others (pelvis to hips
-  and spine1, spine3 to the collars) carry the two skeletons' rest-geometry difference (up to
-  33 degrees for CMU's pelvis to hips, whose hip joints sit before the root; a mean 4.8 degrees
-  over CMU's 19 bones) and far more when the pelvis or chest is turned wrong. Every bone's mean
-  must stay within ``MAX_BONE_DEG`` and, with a full map, the mean within ``MAX_MEAN_BONE_DEG``.
+  joints, per frame; the bones from the pelvis to the hips and from spine3 to the collars are
+  replaced by the hip line and the shoulder line (where a rig puts those joints is its own
+  geometry: level with the root in the classic Biovision rig, 60 degrees off SMPL's, before
+  it in CMU's). Aimed bones are laid exactly along the source; the others (pelvis to spine1,
+  the two lines) carry the skeletons' rest-geometry difference, a few degrees in rigs that
+  import right, far more when the pelvis or chest is turned wrong. Every bone's mean must stay
+  within ``MAX_BONE_DEG`` and, with a full map, the mean within ``MAX_MEAN_BONE_DEG``.
 - **upright**: in the frames where the source's trunk (pelvis to the top mapped trunk joint)
   is within 45 degrees of vertical, SMPL's must be too.
 - **left is left**: from the source alone, the joints the map calls left must lie on the body's
@@ -30,11 +32,15 @@ from pose2clip.sources.joint_maps import BODY_JOINTS
 
 MAX_MEAN_BONE_DEG = 10.0  # mean over bones and frames, once MIN_BONES_FOR_MEAN bones are checked
 MIN_BONES_FOR_MEAN = 8  # with fewer (a partial map) the rest-geometry difference of one bone would decide
-MAX_BONE_DEG = 45.0  # mean over frames of the worst bone (CMU's pelvis->left_hip: 32.9, its rest geometry)
+MAX_BONE_DEG = 40.0  # mean over frames of the worst bone or line (CMU pelvis->spine1: 25.4, its rest geometry)
 MIN_UPRIGHT_SHARE = 0.9
 UPRIGHT_DEG = 45.0
 MIN_SEGMENT = 0.02  # share of the source's body size below which a segment has no direction
 J = {name: i for i, name in enumerate(BODY_JOINTS)}
+# Bones whose direction says where a rig puts its hip and collar joints (level with the root in
+# the classic Biovision rig, before it in CMU's) rather than how the body is posed: the hip and
+# shoulder lines are checked instead.
+BRANCHES = {J["left_hip"], J["right_hip"], J["left_collar"], J["right_collar"]}
 
 
 def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -76,9 +82,10 @@ def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray,
     smpl, _ = forward_kinematics(root_orient, body_pose, transl)
     offsets = rest_offsets(rest_joints())
     size = np.linalg.norm(positions[:, list(index.values())].std(axis=1), axis=-1).mean() + 1e-12
+    pairs = [(SMPL_PARENTS[c], c) for c in range(1, len(BODY_JOINTS)) if c not in BRANCHES]
+    pairs += [(J[f"right_{part}"], J[f"left_{part}"]) for part in ("hip", "shoulder")]
     errors = {}
-    for c in range(1, len(BODY_JOINTS)):
-        p = SMPL_PARENTS[c]
+    for p, c in pairs:
         if c not in index or p not in index or np.linalg.norm(offsets[c]) < 1e-6:
             continue
         segment = positions[:, index[c]] - positions[:, index[p]]

@@ -37,6 +37,7 @@ from scipy.spatial.transform import Rotation
 from pose2clip.sources.joint_maps import BODY_JOINTS
 
 AGREE_DEG = 30.0  # geometry and declared rest closer than this: the declared rest is kept
+LEAF_AGREE_DEG = 60.0  # for leaves, whose geometry is only the mean pose (a short clip may hold the head turned)
 MIN_SHARE = 0.15  # an averaged unit vector shorter than this is not trusted (e.g. a limb never bent)
 AIM_WEIGHT = 10.0  # the bone to the aimed child (it is laid exactly along the source anyway)
 

@@ -38,6 +38,7 @@ from pose2clip.sources import plausibility
 from pose2clip.sources.joint_maps import BODY_JOINTS, JointMap
 from pose2clip.sources.rest_geometry import (
     AGREE_DEG,
+    LEAF_AGREE_DEG,
     angle_deg,
     leaf_from_motion,
     limb_from_motion,
@@ -198,7 +199,7 @@ def plan_retarget(motion: SkeletonMotion, joint_map: JointMap, rest: np.ndarray 
         else:
             parent = plans[SMPL_PARENTS[j]]
             fitted = None if parent.driver is None else leaf_from_motion(motion, s, parent.driver, parent.correction)
-            geometric = fitted is not None and angle_deg(parent.correction, fitted) > AGREE_DEG
+            geometric = fitted is not None and angle_deg(parent.correction, fitted) > LEAF_AGREE_DEG
             plans.append(JointPlan(j, s, None, None, s, fitted if geometric else parent.correction, geometric))
     return plans
 

@@ -35,6 +35,8 @@ from pose2clip.sources.retarget import missing_joints, resolve_joints
 
 # SMPL's shares of chain length (measured on the neutral body's rest joints).
 LEG = {"left_knee": 0.41, "left_ankle": 0.85, "left_foot": 1.0}
+LEG_WITHOUT_TOE = {"left_knee": 0.49, "left_ankle": 1.0}
+TOE_SHARE = 0.25  # a leg chain whose last bone is longer than this share of it ends at the ankle (no toe joint)
 ARM = {"left_shoulder": 0.20, "left_elbow": 0.61}  # from the collar
 ARM_WITHOUT_COLLAR = {"left_shoulder": 0.0, "left_elbow": 0.51}
 SPINE = {"spine1": 0.18, "spine2": 0.385, "spine3": 0.48, "neck": 0.744}
@@ -220,6 +222,8 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
             path = sk.path_down(start, stop_at_branch=limb == "arm")
             if limb == "arm" and len(path) < 4:  # no clavicle: the branch starts at the upper arm
                 chains[root] = (path, _ordered_match(sk.shares(path)[:-1], ARM_WITHOUT_COLLAR, first=0))
+            elif limb == "leg" and sk.length[path[-1]] > TOE_SHARE * sum(sk.length[j] for j in path[1:]):
+                chains[root] = (path, _ordered_match(sk.shares(path), LEG_WITHOUT_TOE))  # the chain ends at the ankle
             else:
                 chains[root] = (path, _ordered_match(sk.shares(path), targets))
     feet = []
