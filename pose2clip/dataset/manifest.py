@@ -161,7 +161,7 @@ def _source(where: str, name: str, table: object) -> SourceSpec:
             "a table of file paths relative to the root", paths)
     allowed = loader_options(kind)
     for table_name, given in (("options", options), ("paths", paths)):
-        unknown = sorted(set(given) - set(allowed))
+        unknown = [] if allowed is None else sorted(set(given) - set(allowed))
         _expect(where, f"{key}.{table_name}.{unknown[0] if unknown else ''}", not unknown,
                 f"an option of the {kind!r} loader, one of {allowed}", "an unknown option")
     return SourceSpec(
@@ -171,9 +171,14 @@ def _source(where: str, name: str, table: object) -> SourceSpec:
     )
 
 
-def loader_options(kind: str) -> list[str]:
-    """The keyword options a source kind's loader takes from a manifest (its parameters but the path and ``step``)."""
+def loader_options(kind: str) -> list[str] | None:
+    """The keyword options a source kind's loader takes from a manifest (its parameters but the path and ``step``).
+
+    None for a loader that takes any keyword (``**options``).
+    """
     parameters = inspect.signature(get_loader(kind)).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return None
     return sorted(name for name in list(parameters)[1:] if name not in RESERVED_OPTIONS)
 
 
