@@ -69,7 +69,8 @@ def test_the_build_report_says_what_was_recognised_and_counts_kept_implausible_f
     (tmp_path / "data" / "swapped.toml").write_text("\n".join(swapped) + "\n")
     extra = ('[sources.odd]\nkind = "bvh"\nfiles = ["odd/*.bvh"]\noptions = { keep_implausible = true }\n'
              'paths = { joint_map = "swapped.toml" }\n')
-    files = {"walks/a.bvh": rigs.rig_text(ROOT, LOCAL), "walks/z.bvh": rigs.rig_text(ROOT, LOCAL, world=rigs.Y_UP_TO_Z_UP),
+    files = {"walks/a.bvh": rigs.rig_text(ROOT, LOCAL),
+             "walks/z.bvh": rigs.rig_text(ROOT, LOCAL, world=rigs.Y_UP_TO_Z_UP),
              "odd/b.bvh": rigs.rig_text(ROOT, LOCAL)}
     path = make(tmp_path, extra, files)
     report = build_pose_store(path, None, tmp_path / "p.h5", workers=1)

@@ -515,8 +515,8 @@ def load_amc(
         found = {"joint_map_from": f"given: {jmap.name!r} ({jmap.path})"}
     check_map_format(jmap, "asf")
     posed, report = orient(posed, resolve_joints(posed, jmap), up, 1.0)
-    report = found | report | {"unit": f"ASF length multiplier {asf.length_unit:g} ({asf.metres_per_unit:.5f} m per unit)",
-               "notes": notes}
+    unit = f"ASF length multiplier {asf.length_unit:g} ({asf.metres_per_unit:.5f} m per unit)"
+    report = found | report | {"unit": unit, "notes": notes}
     sequence = path.name.removesuffix(".gz").removesuffix(".amc")
     frame = (motion.frames - motion.frames[0])[::step]
     return [retarget_sequence(posed, jmap, source, sequence, frame=frame, keep_implausible=keep_implausible,

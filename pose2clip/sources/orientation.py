@@ -7,7 +7,8 @@ lies more than ``MAX_TILT_DEG`` from every axis (a figure lying down throughout)
 and an explicit ``up`` is then required. An explicit ``up`` that the motion contradicts is an
 error naming both.
 
-Unit: the skeleton's standing height (head over feet, high over the motion) in file units, against a person's (about 1.7 m): metres, decimetres, centimetres, millimetres
+Unit: the skeleton's standing height (head over feet, high over the motion) in file units,
+against a person's (about 1.7 m): metres, decimetres, centimetres, millimetres
 or inches, whichever puts the height nearest. Canonical poses do not depend on the unit (the
 retargeting uses directions); the import report names it.
 """
@@ -86,7 +87,9 @@ def resolve_up(path: str, positions: np.ndarray, index: dict[int, int], declared
         raise PoseDataError(path, "up", f"one of {sorted(AXES)} or 'auto'", repr(declared))
     detected, angle = detect_up(positions, index)
     if head_over_feet(positions[:1], index) is None:  # the map names no head or no feet: nothing to check
-        return ("y", "assumed (the map names no head or feet)") if declared in (None, "auto") else (declared, "declared")
+        if declared in (None, "auto"):
+            return "y", "assumed (the map names no head or feet)"
+        return declared, "declared"
     if declared in (None, "auto"):
         if detected is None:
             raise PoseDataError(

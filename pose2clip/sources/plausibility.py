@@ -57,7 +57,8 @@ def left_right(positions: np.ndarray, index: dict[int, int]) -> dict[str, str]:
     top = _trunk_top(index)
     feet = [(J[f"{s}_ankle"], J[f"{s}_foot"]) for s in ("left", "right")]
     out = {}
-    for pair, (left, right) in {"hips": ("left_hip", "right_hip"), "shoulders": ("left_shoulder", "right_shoulder")}.items():
+    pairs = {"hips": ("left_hip", "right_hip"), "shoulders": ("left_shoulder", "right_shoulder")}
+    for pair, (left, right) in pairs.items():
         needed = [0, J[left], J[right], *[j for f in feet for j in f]]
         if top is None or any(j not in index for j in needed):
             out[pair] = "unchecked"
