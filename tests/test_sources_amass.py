@@ -232,3 +232,24 @@ def test_a_motion_file_without_poses_is_an_error_not_shape_only(tmp_path, motion
     with pytest.raises(PoseDataError) as err:
         read_amass(path)
     assert err.value.field == "poses" and "poses are missing" in err.value.found and "trans" in err.value.found
+
+
+@pytest.mark.parametrize("shape", [(63,), (3, 63)])
+def test_smplx_pose_only_files_stand_upright(tmp_path, shape):
+    # MoSh++ support files: pose_body alone (one pose, or a few), no root_orient, no trans.
+    body = np.random.default_rng(0).normal(0, 0.3, shape).astype(np.float32)
+    path = tmp_path / "pose_only.npz"
+    np.savez(path, pose_body=body, betas=np.zeros(16))
+    [seq] = load_amass(path)
+    n = 1 if len(shape) == 1 else shape[0]
+    assert len(seq) == n and seq.fps == 30.0
+    assert np.allclose(seq.body_pose.reshape(n, 63), body.reshape(n, 63), atol=1e-6)  # the body pose untouched
+    from pose2clip.skeleton import forward_kinematics
+
+    pos, _ = forward_kinematics(seq.root_orient, seq.body_pose, seq.transl)
+    assert (pos[:, 15, 1] > pos[:, 0, 1] + 0.3).all()  # head over pelvis in the canonical y-up world
+    assert load_amass(path, fps=60.0)[0].fps == 60.0
+    np.savez(path, pose_body=np.zeros((2, 60)))
+    with pytest.raises(PoseDataError, match="pose-only") as info:
+        load_amass(path)
+    assert info.value.field == "pose_body"

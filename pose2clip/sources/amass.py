@@ -8,6 +8,11 @@ Two releases are read (z-up worlds, axis-angle):
   ``mocap_frame_rate``; also the split keys ``root_orient (N,3)``, ``pose_body (N,63)``,
   ``pose_hand (N,90)``, read when ``poses`` is absent.
 
+Pose-only files (``pose_body`` of shape (63,) or (T, 63) without ``root_orient`` and ``trans``,
+as MoSh++'s support files are) hold body poses without a root: they stand upright (the root
+turned from SMPL's y-up frame into the z-up world), one frame per pose, at ``fps`` (default
+``POSE_ONLY_FPS``).
+
 Files without motion (``shape.npz``, SMPL-X ``*_stagei.npz``: shape values and no motion key)
 load as no sequence at all; a file with motion keys (``trans``, a frame rate) but no poses is
 an error. Only the members listed in ``READ_KEYS`` are read: the releases' other members
@@ -25,6 +30,7 @@ from pose2clip.formats.errors import PoseDataError
 from pose2clip.formats.npyio import NpzArrays, numeric, read_npz
 
 EXPECTED_FILE = "an AMASS .npz archive (SMPL-H or SMPL-X release)"
+POSE_ONLY_FPS = 30.0  # frame rate given to pose-only files (their poses are no motion)
 FRAME_RATE_KEYS = ("mocap_framerate", "mocap_frame_rate")
 SPLIT_POSE_KEYS = ("root_orient", "pose_body", "pose_hand")
 # The members read; the rest of a release's keys (markers, latent labels, a dict of marker
@@ -52,6 +58,8 @@ def read_amass(path: str | Path, fps: float | None = None) -> PoseSequence | Non
     """
     path = Path(path)
     arrays = read_npz(path, EXPECTED_FILE, READ_KEYS)
+    if "pose_body" in arrays and not {"poses", "root_orient", "trans"} & set(arrays.names):
+        return _pose_only(path, arrays, fps)
     motion = _pose_columns(path, arrays)
     if motion is None:
         return None
@@ -90,6 +98,23 @@ def load_amass(path: str | Path, step: int = 1, fps: float | None = None) -> lis
     if raw is None:
         return []
     return [canonicalize(raw.take(slice(None, None, int(step))), up="z")]
+
+
+def _pose_only(path: Path, arrays: NpzArrays, fps: float | None) -> PoseSequence:
+    """A pose-only file's poses, standing upright in the z-up world (root turned +90 degrees about x)."""
+    body = numeric(path, "pose_body", arrays["pose_body"])
+    body = body[None] if body.ndim == 1 else body
+    if body.ndim != 2 or body.shape[1] != 63 or len(body) == 0:
+        raise PoseDataError(str(path), "pose_body", "shape (63,) or (T, 63) (a pose-only file)", f"shape {body.shape}")
+    n = len(body)
+    seq = PoseSequence(
+        root_orient=np.tile([np.pi / 2, 0.0, 0.0], (n, 1)), body_pose=body.reshape(n, 21, 3),
+        transl=np.zeros((n, 3)), betas=_betas(path, arrays, n), source="amass",
+        sequence=path.name.removesuffix(".npz"), fps=_frame_rate(path, arrays, POSE_ONLY_FPS if fps is None else fps),
+        file=str(path),
+    )
+    seq.validate()
+    return seq
 
 
 def _pose_columns(path: Path, arrays: NpzArrays) -> tuple[np.ndarray, ...] | None:
