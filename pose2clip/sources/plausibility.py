@@ -15,8 +15,8 @@ canonicalisation) against the source's own joint positions (the file's forward k
 - **upright**: in the frames where the source's trunk (pelvis to the top mapped trunk joint)
   is within 45 degrees of vertical, SMPL's must be too.
 - **left is left**: from the source alone, the joints the map calls left must lie on the body's
-  left: ``(up x forward) . (left - right) > 0``, forward from the feet (ankle to toe), for the
-  hips and for the shoulders. A map with left and right swapped fails here (the bones' directions
+  left: ``(up x forward) . (left - right) > 0`` on average over the motion, forward from the
+  feet (ankle to toe) or, without toes, the knees' bend, for the hips and for the shoulders. A map with left and right swapped fails here (the bones' directions
   can still agree: the body then faces backwards with its knees bent the wrong way).
 
 ``check`` returns the measures and the failed tests' reasons; the loaders refuse a sequence that
@@ -52,22 +52,33 @@ def _trunk_top(index: dict[int, int]) -> int | None:
     return next((J[n] for n in ("neck", "spine3", "head", "spine2") if J[n] in index), None)
 
 
+def forward(positions: np.ndarray, index: dict[int, int]) -> np.ndarray | None:
+    """Per-frame vectors (T, 3) pointing the body's way: ankle to toe, else the knees' bend; None unmapped.
+
+    A bent knee points forward of the hip-to-ankle line (a straight one adds nothing).
+    """
+    legs = [{part: J[f"{side}_{part}"] for part in ("hip", "knee", "ankle", "foot")} for side in ("left", "right")]
+    if all(leg["ankle"] in index and leg["foot"] in index for leg in legs):
+        return sum(positions[:, index[leg["foot"]]] - positions[:, index[leg["ankle"]]] for leg in legs)
+    if all(leg[k] in index for leg in legs for k in ("hip", "knee", "ankle")):
+        return sum(positions[:, index[leg["knee"]]]
+                   - (positions[:, index[leg["hip"]]] + positions[:, index[leg["ankle"]]]) / 2 for leg in legs)
+    return None
+
+
 def left_right(positions: np.ndarray, index: dict[int, int]) -> dict[str, str]:
     """Per pair ("hips", "shoulders"): "ok", "swapped", or "unchecked" (joints not mapped)."""
     top = _trunk_top(index)
-    feet = [(J[f"{s}_ankle"], J[f"{s}_foot"]) for s in ("left", "right")]
+    ahead = forward(positions, index)
     out = {}
     pairs = {"hips": ("left_hip", "right_hip"), "shoulders": ("left_shoulder", "right_shoulder")}
     for pair, (left, right) in pairs.items():
-        needed = [0, J[left], J[right], *[j for f in feet for j in f]]
-        if top is None or any(j not in index for j in needed):
+        if top is None or ahead is None or any(J[n] not in index for n in ("pelvis", left, right)):
             out[pair] = "unchecked"
             continue
-        p = {j: positions[:, index[j]] for j in (*needed, top)}
-        up = p[top] - p[0]
-        forward = sum(p[toe] - p[ankle] for ankle, toe in feet)
-        side = np.sum(np.cross(up, forward) * (p[J[left]] - p[J[right]]), -1)
-        out[pair] = "ok" if np.median(side) > 0 else "swapped"
+        up = positions[:, index[top]] - positions[:, index[0]]
+        side = np.sum(np.cross(up, ahead) * (positions[:, index[J[left]]] - positions[:, index[J[right]]]), -1)
+        out[pair] = "ok" if side.mean() > 0 else "swapped"
     return out
 
 

@@ -21,6 +21,7 @@ LOADERS: dict[str, str] = {
     "motionx": "pose2clip.sources.motionx:load_motionx",
     "bvh": "pose2clip.sources.bvh:load_bvh",
     "asf_amc": "pose2clip.sources.asf_amc:load_amc",
+    "poselib": "pose2clip.sources.poselib:load_poselib",
     "canonical": "pose2clip.formats.posefile:load_pose_file",
 }
 

@@ -18,7 +18,8 @@ whatever the bone-axis convention):
    their parent (CMU's ``LHipJoint``) and twist joints in between are passed over. End Sites and
    joints named ``*_end``, ``*Nub``, ``*Top``, ``*Tip`` are never mapped.
 4. **Left and right** from the motion: the legs' and arms' sides follow
-   ``(up x forward) . (a - b)``, with up from pelvis to head and forward from ankle to toe.
+   ``(up x forward) . (a - b)``, with up from pelvis to head and forward from ankle to toe
+   (without toes: the knees' bend); from the names only when the motion shows neither.
 
 What was recognised and how goes into the import report (``describe``).
 """
@@ -152,12 +153,11 @@ def _ordered_match(shares: np.ndarray, targets: dict[str, float], first: int = 1
     return out
 
 
-def _side_sign(motion, a: int, b: int, pelvis: int, top: int, feet: list[tuple[int, int]]) -> float:
-    """Median over frames of (up x forward) . (a - b): positive when ``a`` is on the body's left."""
+def _side_sign(motion, a: int, b: int, pelvis: int, top: int, ahead: np.ndarray) -> float:
+    """Mean over frames of (up x forward) . (a - b): positive when ``a`` is on the body's left."""
     pos = motion.positions
     up = pos[:, top] - pos[:, pelvis]
-    forward = sum(pos[:, toe] - pos[:, ankle] for ankle, toe in feet)
-    return float(np.median(np.sum(np.cross(up, forward) * (pos[:, a] - pos[:, b]), axis=-1)))
+    return float(np.mean(np.sum(np.cross(up, ahead) * (pos[:, a] - pos[:, b]), axis=-1)))
 
 
 def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
@@ -226,20 +226,23 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
                 chains[root] = (path, _ordered_match(sk.shares(path), LEG_WITHOUT_TOE))  # the chain ends at the ankle
             else:
                 chains[root] = (path, _ordered_match(sk.shares(path), targets))
-    feet = []
-    for root in legs:
+    pos = motion.positions
+    ahead = np.zeros((len(motion), 3))
+    for root in legs:  # ankle to toe, else the knee's bend (forward of the hip-to-ankle line)
         path, found = chains[root]
         if "left_ankle" in found and "left_foot" in found:
-            feet.append((path[found["left_ankle"]], path[found["left_foot"]]))
+            ahead += pos[:, path[found["left_foot"]]] - pos[:, path[found["left_ankle"]]]
+        elif "left_knee" in found and "left_ankle" in found:
+            hip, knee, ankle = path[0], path[found["left_knee"]], path[found["left_ankle"]]
+            ahead += pos[:, knee] - (pos[:, hip] + pos[:, ankle]) / 2
     top = joints.get("neck", head)
     sides = "motion"
     order = {}
     for limb, pair in (("leg", legs), ("arm", arms)):
         # the hips, and the shoulders (collars may start at one point, as CMU's do)
         first = tuple(chains[root][0][min(1 if limb == "arm" else 0, len(chains[root][0]) - 1)] for root in pair)
-        if len(feet) == 2:
-            sign = _side_sign(motion, first[0], first[1], pelvis, top, feet)
-        else:
+        sign = _side_sign(motion, first[0], first[1], pelvis, top, ahead)
+        if abs(sign) < 1e-9 * sk.size ** 3:
             sides = "names"
             sign = 1.0 if re.search(r"(^|[^a-z])l|left", sk.short(pair[0]), re.IGNORECASE) else -1.0
         order[limb] = pair if sign > 0 else pair[::-1]

@@ -1,9 +1,9 @@
 """Joint-name maps: which joint of a mocap skeleton drives each SMPL body joint.
 
-A map is a TOML file with ``name``, ``description``, ``format`` ("asf" or "bvh") and a
+A map is a TOML file with ``name``, ``description``, ``format`` ("asf", "bvh" or "poselib") and a
 ``[joints]`` table ``smpl_joint = "source joint"`` over SMPL's 22 body joints (``pelvis`` is
 required; an omitted joint keeps its rest rotation relative to its parent). The maps shipped
-here are found by name (``cmu_asf``, ``cmu_bvh``, ``mixamo``); a user's own map is passed as a
+here are found by name (``cmu_asf``, ``cmu_bvh``, ``mixamo``, ``amp_humanoid``); a user's own map is passed as a
 path. See docs/mocap.md.
 """
 
@@ -19,7 +19,7 @@ from pose2clip.skeleton import NUM_BODY_JOINTS, SMPL_JOINT_NAMES
 
 MAP_DIR = Path(__file__).parent
 BODY_JOINTS: tuple[str, ...] = SMPL_JOINT_NAMES[: NUM_BODY_JOINTS + 1]
-FORMATS = ("asf", "bvh")
+FORMATS = ("asf", "bvh", "poselib")
 
 
 @dataclass(frozen=True)
