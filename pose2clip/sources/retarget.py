@@ -8,6 +8,9 @@ each SMPL joint. Per SMPL joint j (docs/mocap.md gives the argument):
 - the pelvis: its world rotation is the source root's, ``R_root(t) @ D``, with D the turn
   about the vertical between the two skeletons' rest hip lines (both rest poses stand upright
   in a y-up world; they may face different ways).
+- where the skeleton's geometry disagrees with that declared rest (rigs whose rest pose does
+  not stand like SMPL's: bones along +X or +Y), D is fitted to the geometry instead
+  (``rest_geometry``; the plan marks the joint ``from_geometry``).
 - a joint with a mapped child c whose bone has non-zero length in both skeletons (the first
   such child: spine3 aims at the neck, its collars follow): a constant rest correction ``D``
   is the least rotation taking SMPL's rest bone j->c onto the source's rest bone; the world
