@@ -295,7 +295,12 @@ FINGERS = [(f"{side}Hand{finger}{k}", f"{side}Hand" if k == 1 else f"{side}Hand{
             ((1 if side == "Left" else -1) * (3 if k == 1 else 2.5), 0, (finger - 2.5) * 1.5))
            for side in ("Left", "Right") for finger in range(1, 5) for k in (1, 2, 3)]
 EXTRAS = FINGERS + [("HeadTop_End", "Head", (0, 18, 0)), ("LeftToe_End", "LeftToeBase", (0, 0, 6)),
-                    ("RightToe_End", "RightToeBase", (0, 0, 6)), ("Prop1", "Hips", (0, 0, 8))]
+                    ("RightToe_End", "RightToeBase", (0, 0, 6)), ("Prop1", "Hips", (0, 0, 8)),
+                    # twist and helper joints beside the limbs (Unreal's *_twist_01_*), a weapon in the right hand
+                    ("LeftArmTwist", "LeftArm", (10, 0, 0)), ("LeftForeArmTwist", "LeftForeArm", (12, 0, 0)),
+                    ("RightArmTwist", "RightArm", (-10, 0, 0)), ("RightForeArmTwist", "RightForeArm", (-12, 0, 0)),
+                    ("LeftUpLegTwist", "LeftUpLeg", (0, -20, 0)), ("RightUpLegTwist", "RightUpLeg", (0, -20, 0)),
+                    ("Weapon", "RightHand", (-6, 0, 12))]
 
 
 @pytest.mark.parametrize("convention", sorted(CONVENTIONS))

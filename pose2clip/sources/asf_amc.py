@@ -458,7 +458,8 @@ def find_skeleton(amc_path: Path) -> Path:
         return found[0]
     raise PoseDataError(
         str(amc_path), "skeleton",
-        f"{stem}.asf or {stem.split('_')[0]}.asf beside it, or a single .asf in {folder} (or pass skeleton=)",
+        f"{stem}.asf or {stem.split('_')[0]}.asf beside it, or a single .asf in {folder} (or name it: "
+        f"paths = {{ skeleton = \"x.asf\" }} in a manifest, skeleton= in Python)",
         f"{len(found)} .asf files: {[p.name for p in found]}",
     )
 

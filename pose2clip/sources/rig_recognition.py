@@ -90,12 +90,21 @@ class Skeleton:
         return self.length[c] + self.reach[c]
 
     def path_down(self, start: int, stop_at_branch: bool = False) -> list[int]:
-        """From ``start`` along the child of largest reach to a leaf (or to a joint whose children branch)."""
+        """From ``start`` along the child of largest reach to a leaf, or (``stop_at_branch``) to the hand.
+
+        The hand is the first joint where two or more branches of some length (fingers) leave,
+        each short beside the way come so far; twist and helper joints (no reach) do not count.
+        """
         path = [start]
         while True:
             real = [c for c in self.children[path[-1]] if not self.is_end(c)]
-            if not real or (stop_at_branch and len(real) >= 2 and len(path) > 1):
+            if not real:
                 return path
+            if stop_at_branch and len(path) > 1:
+                come = sum(self.length[j] for j in path[1:])
+                long = [c for c in real if self.branch_reach(c) > 0.02 * self.size]
+                if len(long) >= 2 and max(self.branch_reach(c) for c in long) < 0.5 * come:
+                    return path
             path.append(max(real, key=self.branch_reach))
 
     def path_between(self, top: int, bottom: int) -> list[int]:
