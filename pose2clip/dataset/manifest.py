@@ -20,8 +20,10 @@ Schema ``pose2clip.manifest/1`` (documented in docs/formats.md)::
     dedup_deg = 1.0               # drop frames within this joint-rotation distance of the last kept
     expected_frames = 688         # optional: frames after `rate`, before de-duplication
     expected_files = 1            # optional
-    options = {}                  # optional loader keyword options
+    options = {}                  # optional loader keyword options (only those the loader takes)
     paths = { skeleton = "cmu/test.asf" }  # optional loader options naming files, relative to the root
+
+A file that the globs of two sources both match is an error naming both (it would be stored twice).
 """
 
 from __future__ import annotations
