@@ -130,6 +130,7 @@ def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray,
     report["left_right"] = sides
     for pair, verdict in sides.items():
         if verdict == "swapped":
-            problems.append(f"the joints mapped to SMPL's left {pair} lie on the body's right (left and right swapped)")
+            joint = pair.removesuffix("s")
+            problems.append(f"the joint mapped to SMPL's left {joint} lies on the body's right (left and right swapped)")
     report["problems"] = problems
     return report

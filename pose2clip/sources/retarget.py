@@ -306,7 +306,7 @@ def retarget_sequence(
             motion.file, "plausibility",
             "an SMPL sequence that follows the file's own joints (bone directions, upright, left and right; "
             "options = { keep_implausible = true } keeps it)",
-            "; ".join(gate["problems"]) + f" with map {joint_map.name!r}",
+            f"with map {joint_map.name!r}: " + "; ".join(gate["problems"]),
         )
     seq = PoseSequence(
         root_orient=root_orient, body_pose=body_pose, transl=transl, source=source,
