@@ -314,6 +314,10 @@ def test_rigs_of_every_convention_are_recognised_without_a_map(tmp_path, referen
     assert report["joint_map_from"].startswith("recognised") and report["plausible"]
     generic = {v: k for k, v in names.items()}
     assert {smpl: generic.get(joint, joint) for smpl, joint in report["joints"].items()} == rigs.SMPL_OF
+    # The name tables agree with every joint of the named conventions, and find nothing in j00...
+    said = report["names"]
+    assert said["disagree"] == {}
+    assert said["silent"] == (22 if convention == "names_that_say_nothing" else 0)
     world = kw.get("world", np.eye(3))
     error = rigs.smpl_bone_error_deg(seq, rigs.source_positions(ROOT, LOCAL, world), world)
     expected = rigs.smpl_bone_error_deg(reference, rigs.source_positions(ROOT, LOCAL))

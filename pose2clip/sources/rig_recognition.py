@@ -21,7 +21,9 @@ whatever the bone-axis convention):
    ``(up x forward) . (a - b)``, with up from pelvis to head and forward from ankle to toe
    (without toes: the knees' bend); from the names only when the motion shows neither.
 
-What was recognised and how goes into the import report (``describe``).
+What was recognised and how goes into the import report; the joints' names are read against
+name tables of the common conventions (``ROLE_WORDS``) and how far they agree is reported
+(``names``: agree / silent / disagree), a cross-check that never overrides the shape.
 """
 
 from __future__ import annotations
@@ -276,7 +278,7 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
         path=f"{where} (recognised)", description="found from the skeleton's topology and geometry",
     )
     how = {"joint_map_from": "recognised from the skeleton's topology and bone lengths", "sides_from": sides,
-           "joints": dict(jmap.joints)}
+           "joints": dict(jmap.joints), "names": name_check(jmap.joints)}
     return jmap, how
 
 
@@ -295,3 +297,63 @@ def find_joint_map(motion: SkeletonMotion, fmt: str = "bvh") -> tuple[JointMap, 
             return jmap, {"joint_map_from": f"shipped map {name!r} (every joint it names is in the file)"}
     jmap, how = recognise(motion, fmt)
     return jmap, how | {"shipped_maps_lacking": tried}
+
+
+# Name tables of the common conventions (Mixamo, CMU, MotionBuilder/HumanIK, Bandai Namco,
+# LAFAN1, MakeHuman, DAZ, 3ds Max Biped, Rokoko, Xsens MVN, Perception Neuron, Unreal, Unity,
+# SFU): what a joint's name says it is, read after splitting it into words (``LeftUpLeg`` ->
+# left up leg, ``UpperLeg_L`` -> upper leg l, ``Bip01 L Thigh``, ``thigh.L``, ``lThighBend``,
+# ``lfemur``). The recogniser decides from the shape; the names cross-check it in the report.
+ROLE_WORDS: dict[str, str] = {
+    "pelvis": r"hips?|pelvis|root|bip\d*pelvis",
+    "hip": r"upleg|upperleg|legupper|thigh(bend)?|femur",
+    "knee": r"leg|lowleg|lowerleg|leglower|shin|calf|knee|tibia|crus",
+    "ankle": r"foot|ankle",
+    "foot": r"toes?(base|0)?|ball",
+    "collar": r"shoulder|clavicle|collar|clav|scapula",
+    "shoulder": r"arm|uparm|upperarm|armupper|humerus|shldr(bend)?",
+    "elbow": r"forearm(bend)?|lowarm|lowerarm|armlower|elbow|radius",
+    "wrist": r"hand|wrist",
+    "spine": r"spine\d*|chest\d*|upperchest|torso|abdomen(lower|upper)?|(lower|upper)?back|thorax|waist|"
+             r"l[1-5]|t\d+|chestlower|chestupper",
+    "neck": r"neck\d*|lowerneck|upperneck|necklower|neckupper",
+    "head": r"head",
+}
+_SMPL_ROLE = {"pelvis": "pelvis", "spine1": "spine", "spine2": "spine", "spine3": "spine", "neck": "neck",
+              "head": "head"}
+
+
+def _words(name: str) -> list[str]:
+    name = re.split(r"[:|]", name)[-1]
+    name = re.sub(r"([a-z0-9])([A-Z])", r"\1 \2", name)
+    return [w for w in re.split(r"[\s_.\-]+", name.lower()) if w and not re.fullmatch(r"bip\d*|mixamorig|def|org", w)]
+
+
+def name_says(name: str) -> tuple[str | None, str | None]:
+    """(side, role) that a joint's name states: side "left"/"right"/None, role a key of ROLE_WORDS or None."""
+    words = _words(name)
+    side = next(({"l": "left", "left": "left", "r": "right", "right": "right"}[w] for w in words
+                 if w in ("l", "left", "r", "right")), None)
+    rest = "".join(w for w in words if w not in ("l", "left", "r", "right"))
+    if side is None and rest[:1] in ("l", "r"):  # CMU's lfemur, DAZ's lthighbend
+        for role, pattern in ROLE_WORDS.items():
+            if re.fullmatch(pattern, rest[1:]):
+                return ("left" if rest[0] == "l" else "right"), role
+    role = next((r for r, pattern in ROLE_WORDS.items() if re.fullmatch(pattern, rest)), None)
+    return side, role
+
+
+def name_check(joints: dict[str, str]) -> dict:
+    """How the names of a map's joints agree with what they were taken for: counts and the disagreements."""
+    agree, silent, disagree = 0, 0, {}
+    for smpl, name in joints.items():
+        side, role = name_says(name)
+        want_side, _, part = smpl.partition("_") if "_" in smpl else (None, "", smpl)
+        want_role = _SMPL_ROLE.get(smpl, part)
+        if role is None and side is None:
+            silent += 1
+        elif (role not in (None, want_role)) or (side not in (None, want_side)):
+            disagree[smpl] = name
+        else:
+            agree += 1
+    return {"agree": agree, "silent": silent, "disagree": disagree}
