@@ -330,3 +330,14 @@ def test_mixamo_names_keep_the_shipped_map(tmp_path):
                                   names={n: f"mixamorig:{n}" for n in rigs.NAMES}, extra=EXTRAS))
     [seq] = load_bvh(path)
     assert seq.import_report["joint_map_from"] == "shipped map 'mixamo' (every joint it names is in the file)"
+
+
+def test_a_partial_map_still_finds_the_up_axis_from_the_shape(tmp_path):
+    path = tmp_path / "z.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL, world=rigs.Y_UP_TO_Z_UP))
+    partial = tmp_path / "partial.toml"
+    partial.write_text('format = "bvh"\n[joints]\npelvis = "Hips"\nleft_hip = "LeftUpLeg"\nright_hip = "RightUpLeg"\n')
+    [seq] = load_bvh(path, joint_map=partial)
+    assert (seq.import_report["up"], seq.import_report["up_from"]) == ("z", "detected")
+    joints, _ = forward_kinematics(seq.root_orient, seq.body_pose, seq.transl)
+    assert (joints[:, 15, 1] > joints[:, 0, 1] + 0.3).all()  # standing, not lying

@@ -127,10 +127,19 @@ def orient(motion, index: dict[int, int], up: str | None, length_scale: float | 
 
     Args:
         motion: the file's forward kinematics in its own units and axes.
-        index: the source joint of each mapped SMPL joint (to find head and feet).
+        index: the source joint of each mapped SMPL joint (to find head and feet; when the map
+            names neither, the skeleton's recognised ones are used).
         up: the declared up axis, or None / "auto" to find it (``resolve_up``).
         length_scale: metres per file unit, or None to take the unit found (``detect_unit``).
     """
+    if head_over_feet(motion.positions[:1], index) is None:  # a partial map: find head and feet from the shape
+        from pose2clip.sources.rig_recognition import recognise
+        from pose2clip.sources.retarget import resolve_joints
+
+        try:
+            index = resolve_joints(motion, recognise(motion)[0])
+        except PoseDataError:
+            pass
     axis, how = resolve_up(motion.file, motion.positions, index, up)
     unit, height = detect_unit(motion.positions, index, axis)
     scale = length_scale if length_scale is not None else UNITS.get(unit, 1.0)
