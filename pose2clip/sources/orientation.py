@@ -23,6 +23,8 @@ from scipy.spatial.transform import Rotation
 from pose2clip.formats.canonical import Z_UP_TO_Y_UP
 from pose2clip.formats.errors import PoseDataError
 from pose2clip.sources.joint_maps import BODY_JOINTS
+from pose2clip.sources.retarget import resolve_joints
+from pose2clip.sources.rig_recognition import recognise
 
 MAX_TILT_DEG = 50.0
 AXES = {"x": (0, 1.0), "y": (1, 1.0), "z": (2, 1.0), "-x": (0, -1.0), "-y": (1, -1.0), "-z": (2, -1.0)}
@@ -133,9 +135,6 @@ def orient(motion, index: dict[int, int], up: str | None, length_scale: float | 
         length_scale: metres per file unit, or None to take the unit found (``detect_unit``).
     """
     if head_over_feet(motion.positions[:1], index) is None:  # a partial map: find head and feet from the shape
-        from pose2clip.sources.rig_recognition import recognise
-        from pose2clip.sources.retarget import resolve_joints
-
         try:
             index = resolve_joints(motion, recognise(motion)[0])
         except PoseDataError:
