@@ -349,3 +349,11 @@ def test_a_partial_map_still_finds_the_up_axis_from_the_shape(tmp_path):
     assert (seq.import_report["up"], seq.import_report["up_from"]) == ("z", "detected")
     joints, _ = forward_kinematics(seq.root_orient, seq.body_pose, seq.transl)
     assert (joints[:, 15, 1] > joints[:, 0, 1] + 0.3).all()  # standing, not lying
+
+
+def test_binary_bytes_are_refused_naming_the_file(tmp_path):
+    path = tmp_path / "binary.bvh"
+    path.write_bytes(b"HIERARCHY\x00\x01\x02" * 50 + bytes(range(256)))
+    with pytest.raises(PoseDataError) as info:
+        load_bvh(path)
+    assert info.value.path == str(path) and info.value.field == "file"
