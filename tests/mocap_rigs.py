@@ -109,11 +109,14 @@ def world_pose(root: np.ndarray, local: dict[str, np.ndarray], extra=()) -> tupl
 
 
 def extended(extra=()) -> tuple[list[str], dict, dict]:
-    """The skeleton's names (parents first), parents and offsets with extra joints added."""
-    names = list(NAMES) + [e[0] for e in extra]
+    """The skeleton's names (parents first), parents and offsets with extra joints added.
+
+    An extra entry naming an existing joint moves it under another parent (3ds Max Biped hangs
+    the thighs off ``Bip01 Spine``).
+    """
     parent = dict(PARENT) | {e[0]: e[1] for e in extra}
     offset = dict(OFFSET) | {e[0]: np.array(e[2], float) for e in extra}
-    return names, parent, offset
+    return depth_first(parent=parent), parent, offset
 
 
 def bind_frames(kind: str, seed: int = 0) -> dict[str, np.ndarray]:
@@ -147,7 +150,8 @@ def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, 
     a = bind_frames(bind, seed)
     all_names, parent, offsets = extended(extra)
     for e in extra:
-        a[e[0]] = a[e[1]]
+        if e[0] not in a:
+            a[e[0]] = a[e[1]]
     rotations, positions = world_pose(root, local, extra)
     w = {n: world @ rotations[n] @ a[n] @ world.T for n in all_names}
     lines = [keyword_case("HIERARCHY")]

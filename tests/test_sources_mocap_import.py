@@ -269,7 +269,7 @@ CONVENTIONS = {
                "Neck": "Bip01 Neck", "Head": "Bip01 Head", "LeftUpLeg": "Bip01 {S} Thigh", "LeftLeg": "Bip01 {S} Calf",
                "LeftFoot": "Bip01 {S} Foot", "LeftToeBase": "Bip01 {S} Toe0", "LeftShoulder": "Bip01 {S} Clavicle",
                "LeftArm": "Bip01 {S} UpperArm", "LeftForeArm": "Bip01 {S} Forearm", "LeftHand": "Bip01 {S} Hand"},
-              dict(top_root="Bip01")),
+              dict(top_root="Bip01", extra=[("LeftUpLeg", "Spine", (9, -17, 0)), ("RightUpLeg", "Spine", (-9, -17, 0))])),
     "unreal": ({"Hips": "pelvis", "Spine": "spine_01", "Spine1": "spine_02", "Spine2": "spine_03", "Neck": "neck_01",
                 "Head": "head", "LeftUpLeg": "thigh_{s}", "LeftLeg": "calf_{s}", "LeftFoot": "foot_{s}",
                 "LeftToeBase": "ball_{s}", "LeftShoulder": "clavicle_{s}", "LeftArm": "upperarm_{s}",
@@ -316,7 +316,8 @@ def test_rigs_of_every_convention_are_recognised_without_a_map(tmp_path, referen
     pattern, kw = CONVENTIONS[convention]
     names = side_names(pattern) if convention != "names_that_say_nothing" else pattern
     path = tmp_path / f"{convention}.bvh"
-    path.write_text(rigs.rig_text(ROOT, LOCAL, names=names, extra=EXTRAS, **kw))
+    kw = dict(kw, extra=kw.get("extra", []) + EXTRAS)
+    path.write_text(rigs.rig_text(ROOT, LOCAL, names=names, **kw))
     [seq] = load_bvh(path)
     report = seq.import_report
     assert report["joint_map_from"].startswith("recognised") and report["plausible"]

@@ -216,7 +216,7 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
         head = min(heads, key=lambda j: len(sk.path_between(pelvis, j)))
     else:
         head = max(rest, key=lambda j: sum(sk.length[k] for k in sk.path_between(spine_root, j)))
-    spine_path = sk.path_between(pelvis, head)
+    spine_path = sk.path_between(driver, head)
     if arm_parent not in spine_path:
         raise refuse("the arms do not leave the pelvis-to-head chain")
 
