@@ -358,3 +358,22 @@ def test_binary_bytes_are_refused_naming_the_file(tmp_path):
     with pytest.raises(PoseDataError) as info:
         load_bvh(path)
     assert info.value.path == str(path) and info.value.field == "file"
+
+
+def test_left_and_right_from_names_only_when_the_motion_cannot_tell(tmp_path):
+    # A still T-pose without toe joints: no forward direction in the motion.
+    still = {k: v[:3] * 0 + np.eye(3) for k, v in LOCAL.items()}
+    root = ROOT[:3] * 0 + [0, 95, 0]
+    text = rigs.rig_text(root, still, names={"LeftToeBase": "LeftToe_End", "RightToeBase": "RightToe_End"})
+    path = tmp_path / "still.bvh"
+    path.write_text(text.replace("LeftUpLeg", "Thigh_L").replace("RightUpLeg", "Thigh_R"))
+    [seq] = load_bvh(path)
+    report = seq.import_report
+    assert report["sides_from"] == "names" and report["joints"]["left_hip"] == "Thigh_L"
+    assert report["plausibility"]["left_right"] == {"hips": "unchecked", "shoulders": "unchecked"}
+    path.write_text(text.replace("LeftUpLeg", "ThighA").replace("RightUpLeg", "ThighB").replace(
+        "LeftShoulder", "CollarA").replace("RightShoulder", "CollarB").replace("LeftArm", "UpperA").replace(
+        "RightArm", "UpperB"))
+    with pytest.raises(PoseDataError, match="left from right") as info:
+        load_bvh(path)
+    assert info.value.field == "joint names"

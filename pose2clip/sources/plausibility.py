@@ -70,6 +70,10 @@ def left_right(positions: np.ndarray, index: dict[int, int]) -> dict[str, str]:
     """Per pair ("hips", "shoulders"): "ok", "swapped", or "unchecked" (joints not mapped)."""
     top = _trunk_top(index)
     ahead = forward(positions, index)
+    if ahead is not None and top is not None:
+        trunk = np.linalg.norm(positions[:, index[top]] - positions[:, index[0]], axis=-1).mean()
+        if np.linalg.norm(ahead, axis=-1).mean() < 0.05 * trunk:
+            ahead = None  # straight legs and no toes: the motion shows no forward direction
     out = {}
     pairs = {"hips": ("left_hip", "right_hip"), "shoulders": ("left_shoulder", "right_shoulder")}
     for pair, (left, right) in pairs.items():

@@ -253,9 +253,13 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
         # the hips, and the shoulders (collars may start at one point, as CMU's do)
         first = tuple(chains[root][0][min(1 if limb == "arm" else 0, len(chains[root][0]) - 1)] for root in pair)
         sign = _side_sign(motion, first[0], first[1], pelvis, top, ahead)
-        if abs(sign) < 1e-9 * sk.size ** 3:
+        if np.linalg.norm(ahead, axis=-1).mean() < 0.02 * sk.size:  # no forward shown (no toes, knees never bent)
+            said = [name_says(sk.names[chains[root][0][0]])[0] for root in pair]
+            if set(said) != {"left", "right"}:
+                raise refuse(f"no way to tell left from right: the motion shows no forward direction and the "
+                             f"{limb} names {[sk.names[chains[root][0][0]] for root in pair]} do not say")
             sides = "names"
-            sign = 1.0 if re.search(r"(^|[^a-z])l|left", sk.short(pair[0]), re.IGNORECASE) else -1.0
+            sign = 1.0 if said[0] == "left" else -1.0
         order[limb] = pair if sign > 0 else pair[::-1]
     for limb in ("leg", "arm"):
         for side, root in zip(("left", "right"), order[limb]):
