@@ -20,19 +20,22 @@ Schema ``pose2clip.manifest/1`` (documented in docs/formats.md)::
     dedup_deg = 1.0               # drop frames within this joint-rotation distance of the last kept
     expected_frames = 688         # optional: frames after `rate`, before de-duplication
     expected_files = 1            # optional
-    options = {}                  # optional loader keyword options
+    options = {}                  # optional loader keyword options (only those the loader takes)
     paths = { skeleton = "cmu/test.asf" }  # optional loader options naming files, relative to the root
+
+A file that the globs of two sources both match is an error naming both (it would be stored twice).
 """
 
 from __future__ import annotations
 
+import inspect
 import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.registry import LOADERS
+from pose2clip.sources.registry import LOADERS, get_loader
 
 SCHEMA = "pose2clip.manifest/1"
 _TOP_KEYS = {"schema", "name", "description", "root", "split", "sources"}
@@ -158,11 +161,27 @@ def _source(where: str, name: str, table: object) -> SourceSpec:
     paths = table.get("paths", {})
     _expect(where, f"{key}.paths", isinstance(paths, dict) and all(_is_relative(v) for v in paths.values()),
             "a table of file paths relative to the root", paths)
+    allowed = loader_options(kind)
+    for table_name, given in (("options", options), ("paths", paths)):
+        unknown = [] if allowed is None else sorted(set(given) - set(allowed))
+        _expect(where, f"{key}.{table_name}.{unknown[0] if unknown else ''}", not unknown,
+                f"an option of the {kind!r} loader, one of {allowed}", "an unknown option")
     return SourceSpec(
         name=name, kind=kind, files=tuple(files), exclude=tuple(exclude), rate=rate, dedup_deg=float(dedup),
         expected_frames=table.get("expected_frames"), expected_files=table.get("expected_files"),
         options=dict(options), paths=dict(paths),
     )
+
+
+def loader_options(kind: str) -> list[str] | None:
+    """The keyword options a source kind's loader takes from a manifest (its parameters but the path and ``step``).
+
+    None for a loader that takes any keyword (``**options``).
+    """
+    parameters = inspect.signature(get_loader(kind)).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return None
+    return sorted(name for name in list(parameters)[1:] if name not in RESERVED_OPTIONS)
 
 
 def find_source_files(spec: SourceSpec, root: Path) -> tuple[list[Path], list[str]]:

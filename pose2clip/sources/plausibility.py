@@ -1,0 +1,140 @@
+"""The plausibility gate: is a retargeted SMPL sequence what its source file shows?
+
+Computed on the SMPL result (its forward kinematics, in the source's y-up world, before
+canonicalisation) against the source's own joint positions (the file's forward kinematics):
+
+- **bone directions**: for every SMPL bone whose two ends are mapped (and of non-zero length in
+  both skeletons), the angle between SMPL's bone and the source's segment between the mapped
+  joints, per frame; the bones from the pelvis to the hips and from spine3 to the collars are
+  replaced by the hip line and the shoulder line (where a rig puts those joints is its own
+  geometry: level with the root in the classic Biovision rig, 60 degrees off SMPL's, before
+  it in CMU's). Aimed bones are laid exactly along the source; the others (pelvis to spine1,
+  the two lines) carry the skeletons' rest-geometry difference, a few degrees in rigs that
+  import right, far more when the pelvis or chest is turned wrong. Every bone's mean must stay
+  within ``MAX_BONE_DEG`` and, with a full map, the mean within ``MAX_MEAN_BONE_DEG``.
+- **upright**: in the frames where the source's trunk (pelvis to the top mapped trunk joint)
+  is within 45 degrees of vertical, SMPL's must be too.
+- **left is left**: from the source alone, the joints the map calls left must lie on the body's
+  left: ``(up x forward) . (left - right) > 0`` on average over the motion, forward from the
+  feet (ankle to toe) or, without toes, the knees' bend, for the hips and for the shoulders. A map with left and right swapped fails here (the bones' directions
+  can still agree: the body then faces backwards with its knees bent the wrong way).
+
+``check`` returns the measures and the failed tests' reasons; the loaders refuse a sequence that
+fails (``keep_implausible=True`` keeps it, and the build report counts it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pose2clip.skeleton import SMPL_PARENTS, forward_kinematics, rest_joints, rest_offsets
+from pose2clip.sources.joint_maps import BODY_JOINTS
+
+MAX_MEAN_BONE_DEG = 10.0  # mean over bones and frames, once MIN_BONES_FOR_MEAN bones are checked
+MIN_BONES_FOR_MEAN = 8  # with fewer (a partial map) the rest-geometry difference of one bone would decide
+MAX_BONE_DEG = 40.0  # mean over frames of the worst bone or line (CMU pelvis->spine1: 25.4, its rest geometry)
+MIN_UPRIGHT_SHARE = 0.9
+UPRIGHT_DEG = 45.0
+MIN_SEGMENT = 0.02  # share of the source's body size below which a segment has no direction
+J = {name: i for i, name in enumerate(BODY_JOINTS)}
+# Bones whose direction says where a rig puts its hip and collar joints (level with the root in
+# the classic Biovision rig, before it in CMU's) rather than how the body is posed: the hip and
+# shoulder lines are checked instead.
+BRANCHES = {J["left_hip"], J["right_hip"], J["left_collar"], J["right_collar"]}
+
+
+def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    cos = np.sum(a * b, -1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _trunk_top(index: dict[int, int]) -> int | None:
+    return next((J[n] for n in ("neck", "spine3", "head", "spine2") if J[n] in index), None)
+
+
+def forward(positions: np.ndarray, index: dict[int, int]) -> np.ndarray | None:
+    """Per-frame vectors (T, 3) pointing the body's way: ankle to toe, else the knees' bend; None unmapped.
+
+    A bent knee points forward of the hip-to-ankle line (a straight one adds nothing).
+    """
+    legs = [{part: J[f"{side}_{part}"] for part in ("hip", "knee", "ankle", "foot")} for side in ("left", "right")]
+    if all(leg["ankle"] in index and leg["foot"] in index for leg in legs):
+        return sum(positions[:, index[leg["foot"]]] - positions[:, index[leg["ankle"]]] for leg in legs)
+    if all(leg[k] in index for leg in legs for k in ("hip", "knee", "ankle")):
+        return sum(positions[:, index[leg["knee"]]]
+                   - (positions[:, index[leg["hip"]]] + positions[:, index[leg["ankle"]]]) / 2 for leg in legs)
+    return None
+
+
+def left_right(positions: np.ndarray, index: dict[int, int]) -> dict[str, str]:
+    """Per pair ("hips", "shoulders"): "ok", "swapped", or "unchecked" (joints not mapped)."""
+    top = _trunk_top(index)
+    ahead = forward(positions, index)
+    if ahead is not None and top is not None:
+        trunk = np.linalg.norm(positions[:, index[top]] - positions[:, index[0]], axis=-1).mean()
+        if np.linalg.norm(ahead, axis=-1).mean() < 0.05 * trunk:
+            ahead = None  # straight legs and no toes: the motion shows no forward direction
+    out = {}
+    pairs = {"hips": ("left_hip", "right_hip"), "shoulders": ("left_shoulder", "right_shoulder")}
+    for pair, (left, right) in pairs.items():
+        if top is None or ahead is None or any(J[n] not in index for n in ("pelvis", left, right)):
+            out[pair] = "unchecked"
+            continue
+        up = positions[:, index[top]] - positions[:, index[0]]
+        side = np.sum(np.cross(up, ahead) * (positions[:, index[J[left]]] - positions[:, index[J[right]]]), -1)
+        out[pair] = "ok" if side.mean() > 0 else "swapped"
+    return out
+
+
+def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray, body_pose: np.ndarray,
+          transl: np.ndarray) -> dict:
+    """The gate's measures and ``problems`` (empty when the sequence passes).
+
+    Args:
+        positions: the source's joint positions (T, J, 3) in the y-up world the SMPL result is in.
+        index: the source joint of each mapped SMPL joint.
+        root_orient, body_pose, transl: the retargeted SMPL sequence in the same world.
+    """
+    smpl, _ = forward_kinematics(root_orient, body_pose, transl)
+    offsets = rest_offsets(rest_joints())
+    size = np.linalg.norm(positions[:, list(index.values())].std(axis=1), axis=-1).mean() + 1e-12
+    pairs = [(SMPL_PARENTS[c], c) for c in range(1, len(BODY_JOINTS)) if c not in BRANCHES]
+    pairs += [(J[f"right_{part}"], J[f"left_{part}"]) for part in ("hip", "shoulder")]
+    errors = {}
+    for p, c in pairs:
+        if c not in index or p not in index or np.linalg.norm(offsets[c]) < 1e-6:
+            continue
+        segment = positions[:, index[c]] - positions[:, index[p]]
+        if np.median(np.linalg.norm(segment, axis=-1)) < MIN_SEGMENT * size:
+            continue
+        errors[f"{BODY_JOINTS[p]}->{BODY_JOINTS[c]}"] = float(_angles(smpl[:, c] - smpl[:, p], segment).mean())
+    report: dict = {"bones_checked": len(errors)}
+    problems = []
+    if errors:
+        worst = max(errors, key=errors.get)
+        report |= {"mean_bone_error_deg": round(float(np.mean(list(errors.values()))), 2),
+                   "worst_bone": worst, "worst_bone_error_deg": round(errors[worst], 2)}
+        if len(errors) >= MIN_BONES_FOR_MEAN and report["mean_bone_error_deg"] > MAX_MEAN_BONE_DEG:
+            problems.append(f"SMPL's bones are a mean {report['mean_bone_error_deg']:.1f} degrees off the file's "
+                            f"(at most {MAX_MEAN_BONE_DEG:g} allowed)")
+        if errors[worst] > MAX_BONE_DEG:
+            problems.append(f"bone {worst} is a mean {errors[worst]:.1f} degrees off the file's "
+                            f"(at most {MAX_BONE_DEG:g} allowed)")
+    top = _trunk_top(index)
+    if top is not None:
+        vertical = np.array([0.0, 1.0, 0.0])
+        source_upright = _angles(positions[:, index[top]] - positions[:, index[0]], vertical) < UPRIGHT_DEG
+        smpl_upright = _angles(smpl[:, top] - smpl[:, 0], vertical) < UPRIGHT_DEG
+        share = float(smpl_upright[source_upright].mean()) if source_upright.any() else 1.0
+        report["upright_share"] = round(share, 4)
+        report["source_upright_share"] = round(float(source_upright.mean()), 4)
+        if share < MIN_UPRIGHT_SHARE:
+            problems.append(f"SMPL stands upright in {share:.0%} of the frames where the file's figure does")
+    sides = left_right(positions, index)
+    report["left_right"] = sides
+    for pair, verdict in sides.items():
+        if verdict == "swapped":
+            joint = pair.removesuffix("s")
+            problems.append(f"the joint mapped to SMPL's left {joint} lies on the body's right (left and right swapped)")
+    report["problems"] = problems
+    return report
