@@ -332,7 +332,9 @@ def test_texts_files_tolerate_a_bom_blank_lines_and_spaces_around_cells(tmp_path
     ('text_id,text,group\nsit,"a person\nsitting",challenge\n',
      "field 'text': expected one line, no spaces around it, found 'a person\\\\nsitting' on line 3"),
     ('text_id,text,group\nsit,"a person sitting,challenge\n', "field 'row': expected well-formed CSV"),
-    (b"text_id,text,group\nsit,a person \xff,challenge\n", "field 'file': expected a readable UTF-8 CSV file"),
+    (b"text_id,text,group\nsit,a person \xff,challenge\n", r"row 2: field 'text': expected UTF-8 text"),
+    ("text_id,text,group\nsit,\u200b,challenge\n", "field 'text': expected a text with a visible character"),
+    ("text_id,text,group\nsit,a person\tsitting,challenge\n", "field 'text': expected a text without control"),
 ])
 def test_a_bad_texts_file_is_refused_naming_the_field_and_the_line(tmp_path, content, message):
     path = _texts_file(tmp_path, content)

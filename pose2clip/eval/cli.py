@@ -97,19 +97,19 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     """Run the evaluation: load, compute every method's matrix, score, probe realism, write the report.
 
     Returns the run's summary (method -> score and interval, seconds, notes, report paths).
-    Bad inputs raise before any model is built (``PoseDataError`` naming file, row and field).
+    Bad inputs raise before any model is built (``pose2clip.eval.inputs``: ``PoseDataError``
+    naming file, row and field; OUT a file or holding an earlier report).
     """
-    from pose2clip.eval.evalset import load_eval_poses, load_texts
-    from pose2clip.eval.ratings import agreement, read_ratings
+    from pose2clip.eval.inputs import load_eval_inputs
+    from pose2clip.eval.ratings import agreement
 
     o = args.options
     names = o.method_names()
-    earlier = [n for n in REPORT_FILES if (args.out / n).exists()]
-    if earlier and not o.overwrite:
-        raise FileExistsError(f"{args.out}: holds an earlier report ({', '.join(earlier)}); "
-                              "choose another output folder or pass --overwrite to replace it")
-    poses, texts = load_eval_poses(args.poses), load_texts(args.texts)
-    ratings = read_ratings(args.ratings, poses.ids, texts.ids)
+    robot = "text_prompt" in names or ("vlm_rm" in names and o.vlm_rm_robot_goal)
+    inputs = load_eval_inputs(args.poses, args.texts, args.ratings, out=args.out, overwrite=o.overwrite,
+                              report_files=REPORT_FILES, robot_rewrite=robot, clip_model=o.clip.model,
+                              extra_texts=[("--vlm-rm-baseline", o.vlm_rm_baseline)] if "vlm_rm" in names else [])
+    poses, texts, ratings = inputs.poses, inputs.texts, inputs.ratings
     probe = _realism_probe() if o.realism else None
     if o.shards is not None and not Path(o.shards).is_dir():
         raise FileNotFoundError(f"--shards {o.shards}: no such shard directory")
@@ -123,6 +123,7 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     from pose2clip.eval.methods.hq import HQRenders
     from pose2clip.eval.methods.sim import SimRenders
     from pose2clip.eval.report import write_report
+    from pose2clip.eval.bounds import chance_level, human_ceiling, normalized_score
     from pose2clip.eval.score import compare_all, score_method
 
     if o.threads:
@@ -155,6 +156,11 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
 
     results = [score_method(n, matrices[n], ratings.ground_truth, texts.ids, o.resamples, o.clip.seed, o.confidence)
                for n in names]
+    chance = {r.name: chance_level(matrices[r.name], ratings.ground_truth, r.score.value, r.name, texts.ids,
+                                   o.resamples, o.clip.seed, o.confidence) for r in results}
+    ceiling = human_ceiling(ratings, o.resamples, o.clip.seed, o.confidence)
+    normalized = {n: normalized_score(matrices[n], ratings.ground_truth, chance[n], ratings, n, texts.ids,
+                                      o.resamples, o.clip.seed, o.confidence) for n in names}
     reference = "pose2clip" if "pose2clip" in matrices else None
     comparisons = compare_all(matrices, ratings.ground_truth, texts.ids, reference, o.resamples, o.clip.seed,
                               o.confidence) if len(matrices) > 1 else []
@@ -168,10 +174,13 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     }
     files = write_report(args.out, results, ratings.ground_truth, poses.ids, texts.ids, texts.texts,
                          thumbnails=thumbnails, agreement=agreement(ratings), comparisons=comparisons,
-                         realism=realism, run=run)
+                         realism=realism, run=run, chance=chance, ceiling=ceiling, normalized=normalized)
     summary = {
         "scores": {r.name: {"score": round(r.score.value, 4), "low": round(r.score.low, 4),
-                            "high": round(r.score.high, 4)} for r in results},
+                            "high": round(r.score.high, 4), "chance": round(chance[r.name].mean, 4),
+                            "normalized": None if normalized[r.name] is None else round(normalized[r.name].value, 4)}
+                   for r in results},
+        "ceiling": None if ceiling is None else round(ceiling.value, 4),
         "seconds": run["seconds"], "notes": notes,
         "report": [str(files.markdown), str(files.json), str(files.png)],
     }
@@ -230,7 +239,11 @@ def _run_realism(probe, names, parts, poses) -> dict[str, Any]:
 def _run(args: EvalArgs) -> int:
     summary = run_eval(args)
     for name, s in summary["scores"].items():
-        print(f"{name:14s} {s['score']:.3f}  [{s['low']:.3f}, {s['high']:.3f}]  ({summary['seconds'][name]:.1f} s)")
+        normalized = "n/a" if s["normalized"] is None else f"{s['normalized']:.3f}"
+        print(f"{name:14s} {s['score']:.3f}  [{s['low']:.3f}, {s['high']:.3f}]  chance {s['chance']:.3f}  "
+              f"normalised {normalized}  ({summary['seconds'][name]:.1f} s)")
+    if summary["ceiling"] is not None:
+        print(f"human ceiling  {summary['ceiling']:.3f}")
     for note in summary["notes"]:
         print(f"note: {note}", file=sys.stderr)
     print("wrote " + ", ".join(summary["report"]))

@@ -24,6 +24,7 @@ import csv
 import io
 import os
 import re
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -31,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from pose2clip.checkout import find_in_checkout
+from pose2clip.eval.csvtext import has_visible_character, read_csv_text
 from pose2clip.eval.key_poses import key_poses
 from pose2clip.formats.atomic import write_text_atomic
 from pose2clip.formats.canonical import POSE_FIELDS, PoseSequence, root_height
@@ -103,12 +105,15 @@ class EvalPoses:
 
 @dataclass
 class EvalTexts:
-    """The texts of an evaluation set, in file order: ``ids``, ``texts`` and ``groups`` (lists of str)."""
+    """The texts of an evaluation set, in file order: ``ids``, ``texts`` and ``groups`` (lists of str), and
+    where they were read (``path``, ``lines``)."""
 
     ids: list[str]
     texts: list[str]
     groups: list[str]
     path: Path | None = None
+    lines: list[int] | None = None
+    """the line of the file each text stands on (None when built in memory)"""
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -173,6 +178,11 @@ def _check_texts(path: str | os.PathLike, rows: Sequence[tuple[str, str, str]], 
             raise PoseDataError(str(path), "text", "a non-empty text", f"{text!r} {place}")
         if text != text.strip() or "\n" in text or "\r" in text:
             raise PoseDataError(str(path), "text", "one line, no spaces around it", f"{text!r} {place}")
+        if not has_visible_character(text):
+            raise PoseDataError(str(path), "text", "a text with a visible character (not only zero-width or "
+                                "format characters)", f"{text!r} {place}")
+        if any(unicodedata.category(c) == "Cc" for c in text):
+            raise PoseDataError(str(path), "text", "a text without control characters", f"{text!r} {place}")
         check_id(path, "group", group, place)
     _check_unique(path, "text_id", [r[0] for r in rows], where)
 
@@ -196,18 +206,13 @@ def write_texts(path: str | os.PathLike, ids: Sequence[str], texts: Sequence[str
 def load_texts(path: str | os.PathLike) -> EvalTexts:
     """Read an evaluation TEXTS file; raise PoseDataError naming the file, the field and the line."""
     path = Path(path)
-    try:
-        content = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise PoseDataError(str(path), "file", "a texts CSV file", "no such file") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise PoseDataError(str(path), "file", "a readable UTF-8 CSV file", str(error)) from None
+    content = read_csv_text(path, "a texts CSV file")
     reader = csv.reader(io.StringIO(content, newline=""), strict=True)
     try:
         header = next(reader, None)
         if header is None:
             raise PoseDataError(str(path), "header", ",".join(TEXT_HEADER), "an empty file")
-        if tuple(h.strip() for h in header) != TEXT_HEADER:
+        if tuple(h.strip().lower() for h in header) != TEXT_HEADER:  # TEXT_ID,TEXT,GROUP is the same header
             raise PoseDataError(str(path), "header", ",".join(TEXT_HEADER), f"{','.join(header)!r} on line 1")
         rows, lines = [], []
         for row in reader:
@@ -221,7 +226,7 @@ def load_texts(path: str | os.PathLike) -> EvalTexts:
     except csv.Error as error:
         raise PoseDataError(str(path), "row", "well-formed CSV", f"{error} on line {reader.line_num}") from None
     _check_texts(path, rows, lines)
-    return EvalTexts([r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows], path)
+    return EvalTexts([r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows], path, lines)
 
 
 def spread_frames(length: int, count: int) -> np.ndarray:

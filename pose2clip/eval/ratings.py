@@ -11,6 +11,7 @@ Rows are numbered as a spreadsheet shows them: the header is row 1.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from collections.abc import Sequence
@@ -20,6 +21,7 @@ from itertools import combinations
 import numpy as np
 from scipy.stats import spearmanr
 
+from pose2clip.eval.csvtext import read_csv_text
 from pose2clip.formats.errors import PoseDataError
 
 REQUIRED_COLUMNS = ("rater", "pose_id", "text_id", "score")
@@ -40,6 +42,7 @@ class Ratings:
         repeats: (R, P, T) the rating of the item's second showing; NaN where not repeated.
         ground_truth: (P, T) the mean over the raters who rated each item (first showings).
         counts: (P, T) how many raters rated each item.
+        rows: (R, P, T) the CSV row of each first rating (the header is row 1); 0 where not rated.
     """
 
     path: str
@@ -50,6 +53,7 @@ class Ratings:
     repeats: np.ndarray
     ground_truth: np.ndarray
     counts: np.ndarray
+    rows: np.ndarray
 
     def retest(self) -> dict[str, tuple[float, int]]:
         """Each rater with repeated items -> (mean absolute difference first vs second showing, items)."""
@@ -96,7 +100,7 @@ def _read_header(path: str, reader) -> dict[str, int]:
     expected = f"the header {','.join(REQUIRED_COLUMNS)} (optionally ,{','.join(OPTIONAL_COLUMNS)})"
     if header is None:
         raise _fail(path, None, "header", expected, "an empty file")
-    names = [cell.strip() for cell in header]
+    names = [cell.strip().lower() for cell in header]  # a header in capitals (RATER,POSE_ID,...) is the same header
     row = reader.line_num
     for name in names:
         if names.count(name) > 1:
@@ -137,37 +141,37 @@ def read_ratings(path: str | os.PathLike, pose_ids: Sequence[str], text_ids: Seq
     first: dict[tuple[str, int, int], tuple[float, int]] = {}  # (rater, pose, text) -> (score, row)
     second: dict[tuple[str, int, int], tuple[float, int]] = {}
     raters: dict[str, int] = {}
-    with open(path, newline="", encoding="utf-8-sig") as f:
-        reader = csv.reader(f)
-        columns = _read_header(path, reader)
-        for cells in reader:
-            row = reader.line_num
-            if not any(cell.strip() for cell in cells):
-                continue
-            if len(cells) != len(columns):
-                raise _fail(path, row, "columns", f"{len(columns)} cells ({','.join(columns)})", f"{len(cells)} cells")
-            value = {name: cells[i].strip() for name, i in columns.items()}
-            if not value["rater"]:
-                raise _fail(path, row, "rater", "a rater's name", "an empty cell")
-            if value["pose_id"] not in pose_index:
-                raise _fail(path, row, "pose_id", f"one of the evaluation set's {len(pose_ids)} pose ids",
-                            f"unknown id {value['pose_id']!r}")
-            if value["text_id"] not in text_index:
-                raise _fail(path, row, "text_id", f"one of the evaluation set's {len(text_ids)} text ids",
-                            f"unknown id {value['text_id']!r}")
-            score = _parse_score(path, row, value["score"])
-            repeat = value.get("repeat", "0")
-            if repeat not in ("0", "1"):
-                raise _fail(path, row, "repeat", "0 or 1", repr(repeat))
-            key = (value["rater"], pose_index[value["pose_id"]], text_index[value["text_id"]])
-            seen = second if repeat == "1" else first
-            if key in seen:
-                showing = "a repeat (repeat=1)" if repeat == "1" else "a first rating"
-                raise _fail(path, row, "rater,pose_id,text_id", f"{showing} of each item once per rater",
-                            f"a duplicate of row {seen[key][1]} ({value['rater']}, {value['pose_id']}, "
-                            f"{value['text_id']})")
-            seen[key] = (score, row)
-            raters.setdefault(value["rater"], len(raters))
+    content = read_csv_text(path, "a readable UTF-8 ratings CSV file")
+    reader = csv.reader(io.StringIO(content, newline=""))
+    columns = _read_header(path, reader)
+    for cells in reader:
+        row = reader.line_num
+        if not any(cell.strip() for cell in cells):
+            continue
+        if len(cells) != len(columns):
+            raise _fail(path, row, "columns", f"{len(columns)} cells ({','.join(columns)})", f"{len(cells)} cells")
+        value = {name: cells[i].strip() for name, i in columns.items()}
+        if not value["rater"]:
+            raise _fail(path, row, "rater", "a rater's name", "an empty cell")
+        if value["pose_id"] not in pose_index:
+            raise _fail(path, row, "pose_id", f"one of the evaluation set's {len(pose_ids)} pose ids",
+                        f"unknown id {value['pose_id']!r}")
+        if value["text_id"] not in text_index:
+            raise _fail(path, row, "text_id", f"one of the evaluation set's {len(text_ids)} text ids",
+                        f"unknown id {value['text_id']!r}")
+        score = _parse_score(path, row, value["score"])
+        repeat = value.get("repeat", "0")
+        if repeat not in ("0", "1"):
+            raise _fail(path, row, "repeat", "0 or 1", repr(repeat))
+        key = (value["rater"], pose_index[value["pose_id"]], text_index[value["text_id"]])
+        seen = second if repeat == "1" else first
+        if key in seen:
+            showing = "a repeat (repeat=1)" if repeat == "1" else "a first rating"
+            raise _fail(path, row, "rater,pose_id,text_id", f"{showing} of each item once per rater",
+                        f"a duplicate of row {seen[key][1]} ({value['rater']}, {value['pose_id']}, "
+                        f"{value['text_id']})")
+        seen[key] = (score, row)
+        raters.setdefault(value["rater"], len(raters))
     if not first:
         raise _fail(path, None, "rows", "at least one rating below the header", "none")
     for key, (_, row) in second.items():
@@ -177,9 +181,12 @@ def read_ratings(path: str | os.PathLike, pose_ids: Sequence[str], text_ids: Seq
 
     shape = (len(raters), len(pose_ids), len(text_ids))
     per_rater, repeats = np.full(shape, np.nan), np.full(shape, np.nan)
+    rows = np.zeros(shape, np.int64)
     for target, entries in ((per_rater, first), (repeats, second)):
         for (rater, p, t), (score, _) in entries.items():
             target[raters[rater], p, t] = score
+    for (rater, p, t), (_, row) in first.items():
+        rows[raters[rater], p, t] = row
     counts = (~np.isnan(per_rater)).sum(axis=0)
     for axis, ids, field in ((1, pose_ids, "pose_id"), (0, text_ids, "text_id")):
         unrated = np.flatnonzero(counts.sum(axis=axis) == 0)
@@ -194,7 +201,26 @@ def read_ratings(path: str | os.PathLike, pose_ids: Sequence[str], text_ids: Seq
                     f"none of pose {pose_ids[p]!r} with text {text_ids[t]!r}"
                     + (f" (and {len(empty) - 1} more items)" if len(empty) > 1 else ""))
     return Ratings(path, list(pose_ids), list(text_ids), list(raters), per_rater, repeats,
-                   np.nanmean(per_rater, axis=0), counts)
+                   np.nanmean(per_rater, axis=0), counts, rows)
+
+
+def check_ground_truth_varies(ratings: Ratings) -> None:
+    """Refuse ratings whose mean rating of some text is the same for every pose.
+
+    The score min-max normalises each text's column over the poses, which a constant column
+    cannot be: a ``PoseDataError`` names the file, the text's rows and the field ``score``.
+    """
+    g = ratings.ground_truth
+    constant = np.flatnonzero(np.ptp(g, axis=0) == 0)
+    if len(constant):
+        t = constant[0]
+        rows = np.sort(ratings.rows[:, :, t][ratings.rows[:, :, t] > 0])
+        listed = ", ".join(str(r) for r in rows[:6]) + (f", ... ({len(rows)} rows)" if len(rows) > 6 else "")
+        raise _fail(ratings.path, None, "score",
+                    f"ratings of text {ratings.text_ids[t]!r} that differ between poses (the score min-max "
+                    "normalises each text's column over the poses)",
+                    f"every pose's mean rating at {g[0, t]:g} (rows {listed})"
+                    + (f"; {len(constant) - 1} more such texts" if len(constant) > 1 else ""))
 
 
 def krippendorff_alpha(data: np.ndarray) -> float:

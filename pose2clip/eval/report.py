@@ -20,8 +20,9 @@ from typing import Any
 
 import numpy as np
 
+from pose2clip.eval.bounds import Ceiling, Chance
 from pose2clip.eval.ratings import Agreement
-from pose2clip.eval.score import Comparison, MethodScore, normalize_columns
+from pose2clip.eval.score import Comparison, Interval, MethodScore, normalize_columns
 from pose2clip.formats.atomic import atomic_path, write_text_atomic
 
 REPORT_SCHEMA = "pose2clip.eval.report/1"
@@ -95,11 +96,34 @@ def _check_inputs(results: Sequence[MethodScore], ground_truth: np.ndarray, pose
                          f"found shape {np.shape(thumbnails)}")
 
 
+def _chance_data(chance: Chance | None) -> dict[str, Any] | None:
+    return None if chance is None else {
+        "mean": chance.mean, "range": [chance.low, chance.high], "p_value": chance.p_value,
+        "n_permutations": chance.n_permutations, "confidence_level": chance.confidence_level}
+
+
+def _interval_data(interval: Interval | None) -> dict[str, Any] | None:
+    return None if interval is None else {
+        "value": interval.value, "interval": [interval.low, interval.high], "confidence_level": interval.confidence_level,
+        "n_resamples": interval.n_resamples, "interval_method": interval.method}
+
+
+def _ceiling_data(ceiling: Ceiling | None) -> dict[str, Any] | None:
+    return None if ceiling is None else {
+        "value": ceiling.value, "interval": [ceiling.low, ceiling.high], "method": ceiling.method,
+        "leave_one_rater_out": ceiling.leave_one_out, "per_rater": ceiling.per_rater,
+        "split_half": ceiling.split_half, "n_splits": ceiling.n_splits,
+        "confidence_level": ceiling.confidence_level, "n_resamples": ceiling.n_resamples}
+
+
 def report_data(results: Sequence[MethodScore], ground_truth: np.ndarray, pose_ids: Sequence[str],
                 text_ids: Sequence[str], texts: Sequence[str], agreement: Agreement | None = None,
                 comparisons: Sequence[Comparison] = (), realism: Mapping[str, Any] | None = None,
-                run: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                run: Mapping[str, Any] | None = None, chance: Mapping[str, Chance] | None = None,
+                ceiling: Ceiling | None = None,
+                normalized: Mapping[str, Interval | None] | None = None) -> dict[str, Any]:
     """Everything the report says, as the JSON-ready dict that ``report.json`` holds."""
+    chance, normalized = chance or {}, normalized or {}
     data: dict[str, Any] = {
         "schema": REPORT_SCHEMA,
         "pose_ids": list(pose_ids),
@@ -112,9 +136,12 @@ def report_data(results: Sequence[MethodScore], ground_truth: np.ndarray, pose_i
                 "confidence_level": r.score.confidence_level, "n_resamples": r.score.n_resamples,
                 "interval_method": r.score.method, "per_text": dict(zip(text_ids, r.per_text)),
                 "paper_score": PAPER_SCORES.get(r.name),
+                "chance": _chance_data(chance.get(r.name)),
+                "normalized_score": _interval_data(normalized.get(r.name)),
                 "matrix": r.matrix, "normalized": r.normalized,
             } for r in results
         },
+        "ceiling": _ceiling_data(ceiling),
         "paper_scores": {"source": PAPER_SOURCE, "scores": PAPER_SCORES},
         "comparisons": [
             {"a": c.a, "b": c.b, "difference": c.difference.value, "interval": [c.difference.low, c.difference.high],
@@ -132,6 +159,29 @@ def report_data(results: Sequence[MethodScore], ground_truth: np.ndarray, pose_i
         "run": run,
     }
     return _plain(data)
+
+
+def _bounds_lines(ceiling: Mapping[str, Any] | None, first: Mapping[str, Any] | None) -> list[str]:
+    """How chance, ceiling and the normalised score were found, and the ceiling's figures."""
+    chance = first.get("chance") if first else None
+    lines = []
+    if chance:
+        lines.append(f"Chance: each method's own column-normalised values with the poses permuted within each text, "
+                     f"{chance['n_permutations']} times, scored against the ground truth; mean and central "
+                     f"{chance['confidence_level']:.0%} range; p = (1 + #(null >= score)) / (1 + permutations).")
+    if ceiling:
+        per_rater = ", ".join(f"{_cell(r)} {_fmt(v)}" for r, v in ceiling["per_rater"].items())
+        lines += ["", f"Human ceiling ({ceiling['method']}, used for the normalised score): "
+                  f"{_fmt(ceiling['value'])} [{_fmt(ceiling['interval'][0])}, {_fmt(ceiling['interval'][1])}] "
+                  f"({ceiling['confidence_level']:.0%} percentile interval over {ceiling['n_resamples']} pose "
+                  f"resamples). Leave-one-rater-out (each rater against the mean of the others): "
+                  f"{_fmt(ceiling['leave_one_rater_out'])} ({per_rater}); split-half (half the raters against the "
+                  f"other half, {ceiling['n_splits']} splits): {_fmt(ceiling['split_half'])}. Normalised score = "
+                  "(score - chance) / (ceiling - chance); its interval: the same pose resamples for score and "
+                  "ceiling, chance at its mean."]
+    elif chance:
+        lines += ["", "Human ceiling: n/a (it needs two or more raters with items in common); no normalised score."]
+    return lines + ([""] if lines else [])
 
 
 REALISM_COLUMNS = (("images", "images"), ("detected", "detected"), ("detection_rate", "detection rate"),
@@ -178,12 +228,19 @@ def report_markdown(data: Mapping[str, Any], png_name: str = "matrices.png") -> 
     if data.get("run"):
         lines += ["Run: " + ", ".join(f"{k} = {_cell(str(v))}" for k, v in data["run"].items()), ""]
     lines += ["## Scores", "",
-              "| method | score (ours) | 95% interval (ours) | GROVE paper's score (not ours) |", "|---|---|---|---|"]
+              "| method | score (ours; the paper's measure) | 95% interval (ours) | chance: permutation mean "
+              "[95% range] | p (score vs chance) | normalised score (0 = chance, 1 = human ceiling) [95% interval] "
+              "| GROVE paper's score (not ours) |", "|---|---|---|---|---|---|---|"]
     for name, m in methods.items():
         paper = "—" if m["paper_score"] is None else f"{m['paper_score']:.2f}"
+        c, z = m.get("chance"), m.get("normalized_score")
+        chance = "n/a" if c is None else f"{_fmt(c['mean'])} [{_fmt(c['range'][0])}, {_fmt(c['range'][1])}]"
+        p_chance = "n/a" if c is None else _fmt(c["p_value"], 4)
+        norm = "n/a" if z is None else f"{_fmt(z['value'])} [{_fmt(z['interval'][0])}, {_fmt(z['interval'][1])}]"
         lines.append(f"| {_cell(name)} | {_fmt(m['score'])} | [{_fmt(m['interval'][0])}, {_fmt(m['interval'][1])}] "
-                     f"| {paper} |")
+                     f"| {chance} | {p_chance} | {norm} | {paper} |")
     lines += ["", f"The paper's score column: {data['paper_scores']['source']}.", ""]
+    lines += _bounds_lines(data.get("ceiling"), first)
     if data["comparisons"]:
         lines += ["## Paired comparisons", "",
                   "Both methods scored on the same pose resamples.", "",
@@ -307,7 +364,8 @@ def write_report(out_dir: str | os.PathLike, results: Sequence[MethodScore], gro
                  pose_ids: Sequence[str], text_ids: Sequence[str], texts: Sequence[str], *,
                  thumbnails: np.ndarray | None = None, agreement: Agreement | None = None,
                  comparisons: Sequence[Comparison] = (), realism: Mapping[str, Any] | None = None,
-                 run: Mapping[str, Any] | None = None) -> ReportFiles:
+                 run: Mapping[str, Any] | None = None, chance: Mapping[str, Chance] | None = None,
+                 ceiling: Ceiling | None = None, normalized: Mapping[str, Interval | None] | None = None) -> ReportFiles:
     """Write ``report.md``, ``report.json`` and ``matrices.png`` into ``out_dir`` (created if needed).
 
     Args:
@@ -320,11 +378,15 @@ def write_report(out_dir: str | os.PathLike, results: Sequence[MethodScore], gro
         realism: method -> its :func:`pose2clip.eval.realism.probe_realism` dict (written to the
             JSON as it is; ``report.md`` shows its per-view figures).
         run: what produced the matrices (CLIP model, checkpoint, seed, ...), shown as given.
+        chance: method -> its permutation null (``bounds.chance_level``).
+        ceiling: the human ceiling (``bounds.human_ceiling``).
+        normalized: method -> its normalised score (``bounds.normalized_score``).
     """
     _check_inputs(results, ground_truth, pose_ids, text_ids, texts, thumbnails)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    data = report_data(results, ground_truth, pose_ids, text_ids, texts, agreement, comparisons, realism, run)
+    data = report_data(results, ground_truth, pose_ids, text_ids, texts, agreement, comparisons, realism, run,
+                       chance, ceiling, normalized)
     files = ReportFiles(out / "report.md", out / "report.json", out / "matrices.png")
     n_raters = f"mean of {agreement.n_raters} raters" if agreement else "mean rating"
     panels = [(f"ground truth\n({n_raters})", np.asarray(data["ground_truth"]["normalized"], dtype=np.float64))]

@@ -100,14 +100,15 @@ class PoseSequence:
             bad = ~np.isfinite(value.reshape(t, -1)).all(axis=1)
             if bad.any():
                 raise PoseDataError(
-                    where, name, "finite values", f"NaN/Inf in frame {int(self.frame[np.argmax(bad)])}"
+                    where, name, "finite values",
+                    f"NaN/Inf in frame {int(self.frame[np.argmax(bad)])} of sequence {self.sequence!r}"
                 )
             big = (np.abs(value.reshape(t, -1)) > MAX_ABS_VALUE[name]).any(axis=1)
             if big.any():
                 frame = int(np.argmax(big))
                 raise PoseDataError(
                     where, name, f"values within +-{MAX_ABS_VALUE[name]:g}",
-                    f"{np.abs(value[frame]).max():.3g} in frame {int(self.frame[frame])}",
+                    f"{np.abs(value[frame]).max():.3g} in frame {int(self.frame[frame])} of sequence {self.sequence!r}",
                 )
 
 

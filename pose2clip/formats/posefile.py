@@ -67,6 +67,7 @@ def load_pose_file(path: str | os.PathLike) -> list[PoseSequence]:
         if key not in arrays:
             raise PoseDataError(str(path), key, "a key of the canonical pose file", "no such key")
     index = arrays["sequence_index"]
+    _check_lengths(path, arrays)
     sequences = []
     for i, name in enumerate(arrays["sequence_names"]):
         rows = index == i
@@ -81,3 +82,21 @@ def load_pose_file(path: str | os.PathLike) -> list[PoseSequence]:
         seq.validate()
         sequences.append(seq)
     return sequences
+
+
+def _check_lengths(path: Path, arrays) -> None:
+    """Every per-frame array as long as ``sequence_index``, every per-sequence one as ``sequence_names``,
+    and each frame's sequence index one of the sequences (a mismatch is a ``PoseDataError``, not an IndexError)."""
+    def rows(key: str) -> int | None:
+        return len(arrays[key]) if np.ndim(arrays[key]) else None
+
+    frames, names = rows("sequence_index"), rows("sequence_names")
+    for key, count, unit, of in [*((k, frames, "frame", "sequence_index") for k in [*POSE_FIELDS, "frame"]),
+                                 *((k, names, "sequence", "sequence_names") for k in ["sources", "fps"])]:
+        if count is None or rows(key) != count:
+            found = f"{rows(key)} rows" if rows(key) is not None else "a scalar"
+            raise PoseDataError(str(path), key, f"one row per {unit} ({count} rows, as {of!r})", found)
+    index = arrays["sequence_index"]
+    if frames and (not np.issubdtype(index.dtype, np.integer) or index.min() < 0 or index.max() >= names):
+        raise PoseDataError(str(path), "sequence_index", f"integers in [0, {names - 1}] (one per sequence)",
+                            f"values from {index.min()} to {index.max()} ({index.dtype})")

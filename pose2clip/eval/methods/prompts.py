@@ -18,6 +18,9 @@ IRREGULAR_THIRD_PERSON = {"be": "is", "have": "has", "do": "does", "go": "goes",
 PRONOUNS = {"your": "its", "their": "its", "his": "its", "her": "its", "you": "it",
             "yourself": "itself", "themselves": "itself", "himself": "itself", "herself": "itself"}
 
+#: A word the third-person rules may inflect (plain lower-case English letters).
+ENGLISH_WORD = re.compile(r"[a-z]+")
+
 RED = (255, 0, 0)
 CIRCLE_MARGIN_PX = 4.0  # gap between the figure's box corners and the circle's inner edge
 CIRCLE_WIDTH_PX = 3
@@ -45,6 +48,10 @@ def robot_prompt(text: str) -> str:
        humanoid robot squats, then jumps", "a humanoid robot touches its toes". A verb after a plain " and " keeps its
        form ("squat and clap" -> "a humanoid robot squats and clap"): without a parser, "and"
        joins nouns as often as verbs ("raise both arms and legs").
+
+    A text that none of rules 1-4 fits and whose would-be verb is not a plain English word
+    (letters a-z: "一个人举起双手", "¡salta!") raises a ``ValueError`` rather than be given a
+    wrong "-s".
     """
     words = " ".join(text.split())
     lower = words.lower()
@@ -63,6 +70,10 @@ def robot_prompt(text: str) -> str:
     for i, clause in enumerate(clauses):
         if i % 2 == 0 and clause:  # a clause, not a separator: its first word is the verb
             verb, _, rest = clause.partition(" ")
+            if not ENGLISH_WORD.fullmatch(verb.lower()):
+                raise ValueError(f"the robot-subject rewrite: expected an English text (a human subject such as "
+                                 f"'a person', an article, an -ing word or a verb in the imperative), found the "
+                                 f"word {verb!r} where a verb would stand")
             clause = third_person(verb.lower()) + (" " + rest if rest else "")
         out.append(clause)
     return f"{ROBOT_SUBJECT} {_robot_pronouns(''.join(out))}"
