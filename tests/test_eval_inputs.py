@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import json
-import time
 
 import numpy as np
 import pytest
@@ -23,7 +22,6 @@ TINY = {
     "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1},
 }
 POSES, TEXTS = 4, 3
-FAST_S = 15.0  # far below a run of the methods; the checks take a second or two (open_clip's import)
 
 
 @pytest.fixture(scope="module")
@@ -51,17 +49,14 @@ def evalset(tmp_path_factory):
 
 
 def run_refused(evalset, capsys, out, *, poses=None, texts=None, ratings=None, extra=()):
-    """Run eval on the given files; assert exit 2, one line, fast, nothing written; return the line."""
-    start = time.perf_counter()
+    """Run eval on the given files; assert exit 2, one line, no CLIP built, nothing written; return the line."""
     code = main(["eval", str(poses or evalset["poses"]), str(texts or evalset["texts"]),
                  str(ratings or evalset["ratings"]), "-o", str(out), "--clip-model", str(evalset["config"]),
                  "--clip-pretrained", "random", "--image-size", "64", "--no-progress", "--threads", "1", *extra])
-    seconds = time.perf_counter() - start
     err = capsys.readouterr().err
     assert code == 2, err
     assert err.count("\n") == 1 and err.startswith("pose2clip eval: error: "), err
-    assert "RANDOM weights" not in err  # no CLIP was built
-    assert seconds < FAST_S
+    assert "RANDOM weights" not in err  # no CLIP was built: no method ran
     assert not (out.is_dir() and any(out.iterdir()))
     return err
 

@@ -65,7 +65,7 @@ def test_report_files_load_back(tmp_path, scored):
     md = files.markdown.read_text()
     pose2clip = results[0]
     assert (f"| pose2clip | {pose2clip.score.value:.3f} | [{pose2clip.score.low:.3f}, {pose2clip.score.high:.3f}] "
-            "| 0.48 |") in md
+            "| n/a | n/a | n/a | 0.48 |") in md  # no chance, ceiling or normalised score given
     assert "| my_method |" in md and "| — |" in md and "not measured here" in md
     assert "| t1 | bow at a right angle | n/a |" in md
     assert "Krippendorff's alpha (interval): 0.620" in md

@@ -124,7 +124,10 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     from pose2clip.eval.methods.sim import SimRenders
     from pose2clip.eval.report import write_report
     from pose2clip.eval.bounds import chance_level, human_ceiling, normalized_score
-    from pose2clip.eval.score import compare_all, score_method
+    from pose2clip.eval.rank_agreement import DEFAULT_RESAMPLES as RANK_RESAMPLES
+    from pose2clip.eval.rank_agreement import rank_agreement
+    from pose2clip.eval.ranking import rank_methods
+    from pose2clip.eval.score import score_method
 
     if o.threads:
         torch.set_num_threads(o.threads)
@@ -161,9 +164,10 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     ceiling = human_ceiling(ratings, o.resamples, o.clip.seed, o.confidence)
     normalized = {n: normalized_score(matrices[n], ratings.ground_truth, chance[n], ratings, n, texts.ids,
                                       o.resamples, o.clip.seed, o.confidence) for n in names}
-    reference = "pose2clip" if "pose2clip" in matrices else None
-    comparisons = compare_all(matrices, ratings.ground_truth, texts.ids, reference, o.resamples, o.clip.seed,
-                              o.confidence) if len(matrices) > 1 else []
+    ranking = rank_methods(matrices, ratings, texts.ids, o.resamples, o.clip.seed, o.confidence) \
+        if len(matrices) > 1 else None
+    ranks = {n: rank_agreement(matrices[n], ratings.ground_truth, min(o.resamples, RANK_RESAMPLES), o.clip.seed,
+                               o.confidence) for n in names}
     run = {
         "methods": list(names), "clip": clip.provenance(), "pose2clip_checkpoint": o.pose2clip,
         "render": asdict(o.render), "shards": None if o.shards is None else str(o.shards),
@@ -173,8 +177,8 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
         "seconds_note": "a render shared by several methods (and its CLIP encoding) is timed on the first that uses it",
     }
     files = write_report(args.out, results, ratings.ground_truth, poses.ids, texts.ids, texts.texts,
-                         thumbnails=thumbnails, agreement=agreement(ratings), comparisons=comparisons,
-                         realism=realism, run=run, chance=chance, ceiling=ceiling, normalized=normalized)
+                         thumbnails=thumbnails, agreement=agreement(ratings), realism=realism, run=run,
+                         chance=chance, ceiling=ceiling, normalized=normalized, ranking=ranking, rank_agreement=ranks)
     summary = {
         "scores": {r.name: {"score": round(r.score.value, 4), "low": round(r.score.low, 4),
                             "high": round(r.score.high, 4), "chance": round(chance[r.name].mean, 4),

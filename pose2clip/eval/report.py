@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 
 from pose2clip.eval.bounds import Ceiling, Chance
+from pose2clip.eval.rank_agreement import RankAgreement
+from pose2clip.eval.ranking import Ranking
 from pose2clip.eval.ratings import Agreement
 from pose2clip.eval.score import Comparison, Interval, MethodScore, normalize_columns
 from pose2clip.formats.atomic import atomic_path, write_text_atomic
@@ -108,6 +110,26 @@ def _interval_data(interval: Interval | None) -> dict[str, Any] | None:
         "n_resamples": interval.n_resamples, "interval_method": interval.method}
 
 
+def _rank_agreement_data(agreement: RankAgreement | None, text_ids: Sequence[str]) -> dict[str, Any] | None:
+    return None if agreement is None else {
+        "spearman": _interval_data(agreement.spearman), "kendall_tau_b": _interval_data(agreement.kendall),
+        "preference_accuracy": _interval_data(agreement.preference_accuracy),
+        "spearman_per_text": dict(zip(text_ids, agreement.spearman_per_text)),
+        "kendall_per_text": dict(zip(text_ids, agreement.kendall_per_text))}
+
+
+def _ranking_data(ranking: Ranking | None) -> dict[str, Any] | None:
+    return None if ranking is None else {
+        "order": ranking.order, "resampling": ranking.resampling, "n_resamples": ranking.n_resamples,
+        "confidence_level": ranking.confidence_level, "interval_method": "percentile",
+        "scores": {n: {"score": i.value, "interval": [i.low, i.high]} for n, i in ranking.scores.items()},
+        "better_than": {n: ranking.better_than(n) for n in ranking.order},
+        "pairs": [{"a": p.a, "b": p.b, "difference": p.difference.value,
+                   "interval": [p.difference.low, p.difference.high], "p_value": p.p_value, "p_holm": p.p_holm,
+                   "holds": p.holds, "holm_interval": list(p.holm_interval), "holm_level": p.holm_level}
+                  for p in ranking.pairs]}
+
+
 def _ceiling_data(ceiling: Ceiling | None) -> dict[str, Any] | None:
     return None if ceiling is None else {
         "value": ceiling.value, "interval": [ceiling.low, ceiling.high], "method": ceiling.method,
@@ -120,10 +142,11 @@ def report_data(results: Sequence[MethodScore], ground_truth: np.ndarray, pose_i
                 text_ids: Sequence[str], texts: Sequence[str], agreement: Agreement | None = None,
                 comparisons: Sequence[Comparison] = (), realism: Mapping[str, Any] | None = None,
                 run: Mapping[str, Any] | None = None, chance: Mapping[str, Chance] | None = None,
-                ceiling: Ceiling | None = None,
-                normalized: Mapping[str, Interval | None] | None = None) -> dict[str, Any]:
+                ceiling: Ceiling | None = None, normalized: Mapping[str, Interval | None] | None = None,
+                ranking: Ranking | None = None,
+                rank_agreement: Mapping[str, RankAgreement] | None = None) -> dict[str, Any]:
     """Everything the report says, as the JSON-ready dict that ``report.json`` holds."""
-    chance, normalized = chance or {}, normalized or {}
+    chance, normalized, rank_agreement = chance or {}, normalized or {}, rank_agreement or {}
     data: dict[str, Any] = {
         "schema": REPORT_SCHEMA,
         "pose_ids": list(pose_ids),
@@ -138,10 +161,12 @@ def report_data(results: Sequence[MethodScore], ground_truth: np.ndarray, pose_i
                 "paper_score": PAPER_SCORES.get(r.name),
                 "chance": _chance_data(chance.get(r.name)),
                 "normalized_score": _interval_data(normalized.get(r.name)),
+                "rank_agreement": _rank_agreement_data(rank_agreement.get(r.name), text_ids),
                 "matrix": r.matrix, "normalized": r.normalized,
             } for r in results
         },
         "ceiling": _ceiling_data(ceiling),
+        "ranking": _ranking_data(ranking),
         "paper_scores": {"source": PAPER_SOURCE, "scores": PAPER_SCORES},
         "comparisons": [
             {"a": c.a, "b": c.b, "difference": c.difference.value, "interval": [c.difference.low, c.difference.high],
@@ -182,6 +207,61 @@ def _bounds_lines(ceiling: Mapping[str, Any] | None, first: Mapping[str, Any] | 
     elif chance:
         lines += ["", "Human ceiling: n/a (it needs two or more raters with items in common); no normalised score."]
     return lines + ([""] if lines else [])
+
+
+def _p(value: float, n: int) -> str:
+    """A bootstrap p-value: ``< 1/n`` where every resample fell on one side."""
+    return f"< {1 / n:.2g}" if value == 0 else _fmt(value, 4)
+
+
+def _ranking_lines(ranking: Mapping[str, Any] | None) -> list[str]:
+    """The ranking table (best first, whom each beats) and every pair's test."""
+    if not ranking:
+        return []
+    n, level = ranking["n_resamples"], ranking["confidence_level"]
+    alpha = 1 - level
+    lines = ["## Ranking", "",
+             f"One procedure for every number of this section: a paired bootstrap over {ranking['resampling']} "
+             f"({n} resamples, every method scored on the same ones); {level:.0%} percentile intervals; p = the "
+             f"smallest alpha whose 1 - alpha percentile interval of the same resampled differences leaves 0 out "
+             f"(so p < {alpha:.2g} exactly when the {level:.0%} interval excludes 0); Holm's correction over all "
+             f"{len(ranking['pairs'])} pairs; a difference holds when Holm's p < {alpha:.2g}, and then its "
+             "interval at its Holm level excludes 0 too.", "",
+             f"| rank | method | score | {level:.0%} interval ({_cell(ranking['resampling'])}) | "
+             "better than (holds after Holm) |", "|---|---|---|---|---|"]
+    for rank, name in enumerate(ranking["order"], 1):
+        score = ranking["scores"][name]
+        beats = ", ".join(_cell(b) for b in ranking["better_than"][name]) or "—"
+        lines.append(f"| {rank} | {_cell(name)} | {_fmt(score['score'])} | [{_fmt(score['interval'][0])}, "
+                     f"{_fmt(score['interval'][1])}] | {beats} |")
+    lines += ["", f"| a | b | score(a) - score(b) | {level:.0%} interval | p | Holm's p | interval at the Holm level "
+              "| holds |", "|---|---|---|---|---|---|---|---|"]
+    for pair in ranking["pairs"]:
+        lines.append(f"| {_cell(pair['a'])} | {_cell(pair['b'])} | {_fmt(pair['difference'], 4)} | "
+                     f"[{_fmt(pair['interval'][0], 4)}, {_fmt(pair['interval'][1], 4)}] | {_p(pair['p_value'], n)} | "
+                     f"{_p(pair['p_holm'], n)} | [{_fmt(pair['holm_interval'][0], 4)}, "
+                     f"{_fmt(pair['holm_interval'][1], 4)}] ({pair['holm_level']:.2%}) | "
+                     f"{'yes' if pair['holds'] else 'no'} |")
+    return lines + [""]
+
+
+def _rank_agreement_lines(methods: Mapping[str, Any]) -> list[str]:
+    """Spearman, Kendall and pairwise preference accuracy per method, with intervals."""
+    rows = [(name, m["rank_agreement"]) for name, m in methods.items() if m.get("rank_agreement")]
+    if not rows:
+        return []
+    first = rows[0][1]["spearman"]
+    lines = ["## Rank agreement", "",
+             "Per text, over the poses, against the mean ratings: Spearman's rho and Kendall's tau-b, averaged over "
+             "the texts; pairwise preference accuracy: of all pose pairs the raters order (their mean ratings "
+             "differ), the share the method orders the same way (a tie counts one half). "
+             f"{first['confidence_level']:.0%} percentile intervals over {first['n_resamples']} pose resamples.", "",
+             "| method | Spearman | Kendall tau-b | pairwise preference accuracy |", "|---|---|---|---|"]
+    for name, r in rows:
+        cells = [f"{_fmt(r[k]['value'])} [{_fmt(r[k]['interval'][0])}, {_fmt(r[k]['interval'][1])}]"
+                 for k in ("spearman", "kendall_tau_b", "preference_accuracy")]
+        lines.append(f"| {_cell(name)} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 REALISM_COLUMNS = (("images", "images"), ("detected", "detected"), ("detection_rate", "detection rate"),
@@ -241,6 +321,8 @@ def report_markdown(data: Mapping[str, Any], png_name: str = "matrices.png") -> 
                      f"| {chance} | {p_chance} | {norm} | {paper} |")
     lines += ["", f"The paper's score column: {data['paper_scores']['source']}.", ""]
     lines += _bounds_lines(data.get("ceiling"), first)
+    lines += _ranking_lines(data.get("ranking"))
+    lines += _rank_agreement_lines(methods)
     if data["comparisons"]:
         lines += ["## Paired comparisons", "",
                   "Both methods scored on the same pose resamples.", "",
@@ -365,7 +447,9 @@ def write_report(out_dir: str | os.PathLike, results: Sequence[MethodScore], gro
                  thumbnails: np.ndarray | None = None, agreement: Agreement | None = None,
                  comparisons: Sequence[Comparison] = (), realism: Mapping[str, Any] | None = None,
                  run: Mapping[str, Any] | None = None, chance: Mapping[str, Chance] | None = None,
-                 ceiling: Ceiling | None = None, normalized: Mapping[str, Interval | None] | None = None) -> ReportFiles:
+                 ceiling: Ceiling | None = None, normalized: Mapping[str, Interval | None] | None = None,
+                 ranking: Ranking | None = None,
+                 rank_agreement: Mapping[str, RankAgreement] | None = None) -> ReportFiles:
     """Write ``report.md``, ``report.json`` and ``matrices.png`` into ``out_dir`` (created if needed).
 
     Args:
@@ -381,12 +465,14 @@ def write_report(out_dir: str | os.PathLike, results: Sequence[MethodScore], gro
         chance: method -> its permutation null (``bounds.chance_level``).
         ceiling: the human ceiling (``bounds.human_ceiling``).
         normalized: method -> its normalised score (``bounds.normalized_score``).
+        ranking: every pair tested and the methods ranked (``ranking.rank_methods``).
+        rank_agreement: method -> its Spearman, Kendall and preference accuracy (``rank_agreement``).
     """
     _check_inputs(results, ground_truth, pose_ids, text_ids, texts, thumbnails)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = report_data(results, ground_truth, pose_ids, text_ids, texts, agreement, comparisons, realism, run,
-                       chance, ceiling, normalized)
+                       chance, ceiling, normalized, ranking, rank_agreement)
     files = ReportFiles(out / "report.md", out / "report.json", out / "matrices.png")
     n_raters = f"mean of {agreement.n_raters} raters" if agreement else "mean rating"
     panels = [(f"ground truth\n({n_raters})", np.asarray(data["ground_truth"]["normalized"], dtype=np.float64))]
