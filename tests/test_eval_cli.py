@@ -72,6 +72,17 @@ def test_eval_runs_every_method_and_writes_the_report(evalset, tmp_path, capsys)
     for name in ("sim_render", "image_prompt", "text_prompt", "vlm_rm", "hq_render", "pose2clip"):
         assert f'"{name}"' in text
     assert (out / "report.md").read_text().count("pose2clip") >= 2
+    methods = report["methods"]
+    for m in methods.values():  # chance, normalised score and rank agreement beside every score
+        assert m["chance"]["range"][0] <= m["chance"]["mean"] <= m["chance"]["range"][1]
+        assert m["normalized_score"]["interval"][0] <= m["normalized_score"]["interval"][1]
+        assert set(m["rank_agreement"]) >= {"spearman", "kendall_tau_b", "preference_accuracy"}
+    assert report["ceiling"]["method"] == "split-half" and report["ceiling"]["n_splits"] == 1  # two raters
+    ranking = report["ranking"]
+    assert ranking["resampling"] == "poses and raters" and len(ranking["pairs"]) == 15  # all 6 x 5 / 2 pairs
+    assert sorted(ranking["order"]) == sorted(methods)
+    for pair in ranking["pairs"]:
+        assert (pair["p_value"] < 0.05) == (pair["interval"][0] > 0 or pair["interval"][1] < 0)
     from PIL import Image
 
     with Image.open(out / "matrices.png") as png:

@@ -43,7 +43,8 @@ def test_report_files_load_back(tmp_path, scored):
                                                                        "detection_rate": 0.6}}}
     files = write_report(tmp_path / "out", results, g, POSE_IDS, TEXT_IDS, TEXTS, agreement=_agreement(),
                          comparisons=comparisons, realism=realism, run={"clip_model": "ViT-B-32 random"})
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["matrices.png", "report.json", "report.md"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["forest.png", "matrices.png", "report.json",
+                                                                    "report.md", "scores.csv", "scores.tex"]
 
     data = json.loads(files.json.read_text())
     assert list(data["methods"]) == ["pose2clip", "sim_render", "my_method"]

@@ -25,7 +25,6 @@ from pose2clip.eval.methods import SIM_METHODS, VlmRmSettings, parse_method_name
 from pose2clip.render.options import ClipOptions
 from pose2clip.render.views import RenderSpec
 
-REPORT_FILES = ("report.md", "report.json", "matrices.png")
 
 
 @dataclass
@@ -102,6 +101,7 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     """
     from pose2clip.eval.inputs import load_eval_inputs
     from pose2clip.eval.ratings import agreement
+    from pose2clip.eval.report import REPORT_FILES
 
     o = args.options
     names = o.method_names()
@@ -186,7 +186,8 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
                    for r in results},
         "ceiling": None if ceiling is None else round(ceiling.value, 4),
         "seconds": run["seconds"], "notes": notes,
-        "report": [str(files.markdown), str(files.json), str(files.png)],
+        "report": [str(files.markdown), str(files.json), str(files.png), str(files.csv), str(files.tex),
+                   str(files.forest)],
     }
     return summary
 

@@ -1,18 +1,25 @@
-"""The evaluation report: ``report.md``, ``report.json`` and ``matrices.png`` in one folder.
+"""The evaluation report: ``report.md``, ``report.json``, ``matrices.png``, ``scores.csv``,
+``scores.tex`` and ``forest.png`` in one folder.
 
-``report.md`` has the score table (method, score, 95% interval, and the GROVE paper's own
-published score beside it, labelled as the paper's), the paired comparisons, the per-text
-scores, the raters' agreement and the render-realism figures when given. ``report.json`` holds
-every value of it, the matrices included. ``matrices.png`` shows the ground truth and every
-method's column-normalised matrix as heatmaps side by side, poses (with thumbnails when given)
-on the rows and texts on the columns.
+``report.md`` opens with a warning when the CLIP weights are random, then has the score table
+(method, the paper's score with its 95% interval, chance, the normalised score, and the GROVE
+paper's own published score beside it, labelled as the paper's), the human ceiling, the
+ranking with every pair's test, the rank agreement, the per-text scores, the raters' agreement
+and the render-realism figures when given; every text from the inputs is escaped.
+``report.json`` holds every value of it, the matrices included. ``matrices.png`` shows the
+ground truth and every method's column-normalised matrix as heatmaps, poses (with thumbnails
+when given) on the rows and texts on the columns (``pose2clip.eval.figures``); ``forest.png``
+each score with its interval and chance band; ``scores.csv`` and ``scores.tex`` the table for
+a paper (``pose2clip.eval.tables``).
 """
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,31 +28,34 @@ from typing import Any
 import numpy as np
 
 from pose2clip.eval.bounds import Ceiling, Chance
+from pose2clip.eval.figures import CELL_IN, DPI, THUMB_ROW_IN, crop_thumbnails, plot_forest, plot_matrices
 from pose2clip.eval.rank_agreement import RankAgreement
 from pose2clip.eval.ranking import Ranking
 from pose2clip.eval.ratings import Agreement
 from pose2clip.eval.score import Comparison, Interval, MethodScore, normalize_columns
-from pose2clip.formats.atomic import atomic_path, write_text_atomic
+from pose2clip.eval.tables import write_tables
+from pose2clip.formats.atomic import write_text_atomic
 
+REPORT_FILES = ("report.md", "report.json", "matrices.png", "scores.csv", "scores.tex", "forest.png")
+"""What :func:`write_report` writes, in :class:`ReportFiles`' order."""
 REPORT_SCHEMA = "pose2clip.eval.report/1"
 PAPER_SCORES = {"pose2clip": 0.48, "hq_render": 0.49, "sim_render": 0.37, "image_prompt": 0.38,
                 "text_prompt": 0.38, "vlm_rm": 0.36}
 """The matrix scores GROVE (CVPR 2025) published for its six methods, on its own poses and raters."""
 PAPER_SOURCE = "GROVE (CVPR 2025), published table: the paper's poses, texts and raters, not measured here"
 
-CELL_IN = 0.28  # one matrix cell, inches
-THUMB_ROW_IN = 0.42  # the height of a row when it carries a pose thumbnail
-DPI = 150
-MAX_LABEL = 30  # characters of a text or pose label in the figure
 
 
 @dataclass(frozen=True)
 class ReportFiles:
-    """The three files :func:`write_report` wrote."""
+    """The files :func:`write_report` wrote."""
 
     markdown: Path
     json: Path
     png: Path
+    csv: Path
+    tex: Path
+    forest: Path
 
 
 def _plain(value: Any) -> Any:
@@ -69,12 +79,14 @@ def _fmt(value: float | None, digits: int = 3) -> str:
     return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
+_MARKDOWN_SPECIAL = re.compile(r"([\\`*\[\]|#])|(?<!\w)_|_(?!\w)")
+
+
 def _cell(text: str) -> str:
-    return str(text).replace("|", "\\|").replace("\n", " ")
-
-
-def _short(text: str, limit: int = MAX_LABEL) -> str:
-    return text if len(text) <= limit else text[: limit - 1] + "…"
+    """``text`` as literal markdown: HTML escaped, markdown's emphasis, code, link and table characters
+    backslash-escaped (an underscore inside a word, ``sim_render``, is left as it is), on one line."""
+    escaped = html.escape(" ".join(str(text).split()), quote=False)
+    return _MARKDOWN_SPECIAL.sub(lambda m: "\\" + m.group(0), escaped)
 
 
 def _check_inputs(results: Sequence[MethodScore], ground_truth: np.ndarray, pose_ids: Sequence[str],
@@ -226,7 +238,11 @@ def _ranking_lines(ranking: Mapping[str, Any] | None) -> list[str]:
              f"smallest alpha whose 1 - alpha percentile interval of the same resampled differences leaves 0 out "
              f"(so p < {alpha:.2g} exactly when the {level:.0%} interval excludes 0); Holm's correction over all "
              f"{len(ranking['pairs'])} pairs; a difference holds when Holm's p < {alpha:.2g}, and then its "
-             "interval at its Holm level excludes 0 too.", "",
+             "interval at its Holm level excludes 0 too."
+             + (" With few raters the two-level interval of a single score lies mostly below it: a resample's "
+                "ground truth is the mean of fewer distinct raters, noisier than the full mean; the differences, "
+                "scored on the same resamples, are what the tests use." if ranking["resampling"] != "poses" else ""),
+             "",
              f"| rank | method | score | {level:.0%} interval ({_cell(ranking['resampling'])}) | "
              "better than (holds after Holm) |", "|---|---|---|---|---|"]
     for rank, name in enumerate(ranking["order"], 1):
@@ -298,15 +314,20 @@ def report_markdown(data: Mapping[str, Any], png_name: str = "matrices.png") -> 
     n_poses, n_texts = len(data["pose_ids"]), len(texts)
     agreement = data["agreement"]
     first = next(iter(methods.values()), None)
-    lines = ["# Evaluation report", "",
-             f"{n_poses} poses x {n_texts} texts; ground truth: the mean of "
+    lines = ["# Evaluation report", ""]
+    clip = (data.get("run") or {}).get("clip") or {}
+    if clip.get("clip_pretrained") == "random":
+        lines += [f"> **Warning: the CLIP weights are random** ({_cell(clip.get('clip_model', 'CLIP'))}, "
+                  "--clip-pretrained random). Every score below is a smoke test of the pipeline: it says nothing "
+                  "about CLIP, Pose2CLIP or the renders.", ""]
+    lines += [f"{n_poses} poses x {n_texts} texts; ground truth: the mean of "
              f"{agreement['n_raters'] if agreement else 'the'} raters' scores. Each column of every matrix is "
              "min-max normalised to [0, 1]; score = 1 - sqrt(sum((M - G)^2)) / sqrt(sum(M^2 + G^2)) "
              "(1 = identical)."
              + (f" Intervals: {first['confidence_level']:.0%} bootstrap ({first['interval_method']}) over poses, "
                 f"{first['n_resamples']} resamples." if first else ""), ""]
     if data.get("run"):
-        lines += ["Run: " + ", ".join(f"{k} = {_cell(str(v))}" for k, v in data["run"].items()), ""]
+        lines += ["Run:", ""] + [f"- {_cell(k)}: {_cell(str(v))}" for k, v in data["run"].items()] + [""]
     lines += ["## Scores", "",
               "| method | score (ours; the paper's measure) | 95% interval (ours) | chance: permutation mean "
               "[95% range] | p (score vs chance) | normalised score (0 = chance, 1 = human ceiling) [95% interval] "
@@ -359,89 +380,6 @@ def report_markdown(data: Mapping[str, Any], png_name: str = "matrices.png") -> 
     return "\n".join(lines)
 
 
-def crop_thumbnails(thumbnails: np.ndarray, pad: int = 2) -> np.ndarray:
-    """Crop (P, h, w, 3) renders to one square box around every figure (the same box for all,
-    so the figures keep their relative size); floats are taken as [0, 1], returned as uint8.
-
-    The background is each image's corner colour; a pixel more than 8/255 away from it in any
-    channel is the figure. Images that are all background come back uncropped.
-    """
-    images = np.asarray(thumbnails)
-    if images.dtype != np.uint8:
-        images = (np.clip(np.asarray(images, dtype=np.float64), 0.0, 1.0) * 255).round().astype(np.uint8)
-    corner = images[:, :1, :1, :].astype(np.int16)
-    figure = (np.abs(images.astype(np.int16) - corner) > 8).any(axis=(0, 3))
-    if not figure.any():
-        return images
-    rows, cols = np.flatnonzero(figure.any(axis=1)), np.flatnonzero(figure.any(axis=0))
-    h, w = figure.shape
-    side = min(max(rows[-1] - rows[0], cols[-1] - cols[0]) + 1 + 2 * pad, h, w)
-    top = int(np.clip((rows[0] + rows[-1] + 1 - side) // 2, 0, h - side))
-    left = int(np.clip((cols[0] + cols[-1] + 1 - side) // 2, 0, w - side))
-    return images[:, top:top + side, left:left + side]
-
-
-def plot_matrices(path: str | os.PathLike, matrices: Sequence[tuple[str, np.ndarray]], pose_ids: Sequence[str],
-                  texts: Sequence[str], thumbnails: np.ndarray | None = None) -> Path:
-    """Save one PNG of (title, normalised (P, T) matrix) heatmaps side by side on a shared 0-1 scale.
-
-    Poses run down the rows (their ids at the left, and ``thumbnails`` (P, h, w, 3) beside them
-    when given), texts along the columns of every panel. The figure grows with the number of
-    panels, poses and texts (``CELL_IN`` inches per cell; rows with thumbnails are
-    ``THUMB_ROW_IN`` high).
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    n_poses, n_texts = len(pose_ids), len(texts)
-    label_chars = max(len(_short(t)) for t in texts)
-    id_chars = max(len(_short(p)) for p in pose_ids)
-    left = 0.25 + 0.055 * id_chars  # pose id labels
-    if thumbnails is not None:
-        thumbnails = crop_thumbnails(thumbnails)
-    row_in = CELL_IN if thumbnails is None else THUMB_ROW_IN
-    thumb_w = 0.0 if thumbnails is None else row_in * thumbnails.shape[2] / thumbnails.shape[1]
-    gap, top, bottom, bar = 0.25, 0.75, 0.3 + 0.05 * label_chars, 0.9
-    panel_w, panel_h = n_texts * CELL_IN, n_poses * row_in
-    width = left + (thumb_w + 0.08 if thumbnails is not None else 0.0) + len(matrices) * (panel_w + gap) + bar
-    height = top + panel_h + bottom
-    fig = Figure(figsize=(width, height), dpi=DPI)
-    FigureCanvasAgg(fig)
-
-    def box(x_in: float, w_in: float) -> list[float]:
-        return [x_in / width, bottom / height, w_in / width, panel_h / height]
-
-    x = left
-    if thumbnails is not None:
-        ax = fig.add_axes(box(x, thumb_w))
-        for i, thumb in enumerate(thumbnails):  # one image per row, a thin gap between rows
-            ax.imshow(thumb, extent=(-0.45, 0.45, i + 0.45, i - 0.45), interpolation="antialiased")
-        ax.set_xlim(-0.5, 0.5)
-        ax.set_xticks([])
-        ax.set_yticks(range(n_poses), [_short(p) for p in pose_ids], fontsize=6)
-        ax.set_ylim(n_poses - 0.5, -0.5)
-        x += thumb_w + 0.08
-    image = None
-    for k, (title, matrix) in enumerate(matrices):
-        ax = fig.add_axes(box(x, panel_w))
-        image = ax.imshow(matrix, cmap="viridis", vmin=0.0, vmax=1.0, aspect="auto", interpolation="nearest")
-        ax.set_title(title, fontsize=7)
-        ax.set_xticks(range(n_texts), [_short(t) for t in texts], rotation=90, fontsize=6)
-        if k == 0 and thumbnails is None:
-            ax.set_yticks(range(n_poses), [_short(p) for p in pose_ids], fontsize=6)
-        else:
-            ax.set_yticks(range(n_poses), [""] * n_poses)
-        ax.tick_params(length=1.5, pad=1.5)
-        x += panel_w + gap
-    cax = fig.add_axes([x / width, bottom / height, 0.12 / width, panel_h / height])
-    bar_ = fig.colorbar(image, cax=cax)
-    bar_.ax.tick_params(labelsize=6)
-    bar_.set_label("column-normalised similarity / rating", fontsize=6)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return Path(path)
-
-
 def write_report(out_dir: str | os.PathLike, results: Sequence[MethodScore], ground_truth: np.ndarray,
                  pose_ids: Sequence[str], text_ids: Sequence[str], texts: Sequence[str], *,
                  thumbnails: np.ndarray | None = None, agreement: Agreement | None = None,
@@ -473,12 +411,14 @@ def write_report(out_dir: str | os.PathLike, results: Sequence[MethodScore], gro
     out.mkdir(parents=True, exist_ok=True)
     data = report_data(results, ground_truth, pose_ids, text_ids, texts, agreement, comparisons, realism, run,
                        chance, ceiling, normalized, ranking, rank_agreement)
-    files = ReportFiles(out / "report.md", out / "report.json", out / "matrices.png")
+    files = ReportFiles(*(out / name for name in REPORT_FILES))
     n_raters = f"mean of {agreement.n_raters} raters" if agreement else "mean rating"
     panels = [(f"ground truth\n({n_raters})", np.asarray(data["ground_truth"]["normalized"], dtype=np.float64))]
     panels += [(f"{r.name}\n{r.score.value:.3f} [{r.score.low:.3f}, {r.score.high:.3f}]", r.normalized)
                for r in results]
     plot_matrices(files.png, panels, pose_ids, texts, thumbnails)
+    plot_forest(files.forest, data)
+    write_tables(out, data)
     write_text_atomic(files.json, json.dumps(data, indent=1, allow_nan=False) + "\n")
     write_text_atomic(files.markdown, report_markdown(data, files.png.name))
     return files
