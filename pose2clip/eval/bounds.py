@@ -144,11 +144,11 @@ def _mean_of(per_rater: np.ndarray, raters: Sequence[int]) -> np.ndarray:
 
 
 def _splits(n_raters: int, seed: int | None) -> list[tuple[tuple[int, ...], tuple[int, ...]]]:
-    """Splits of the raters into two halves (the first of size n // 2): all of them, or ``MAX_SPLITS`` drawn."""
+    """Splits of the raters into two halves (the first of size n // 2): all distinct ones, or ``MAX_SPLITS`` drawn."""
     everyone = tuple(range(n_raters))
     half = n_raters // 2
-    if comb(n_raters, half) <= MAX_SPLITS:
-        firsts = list(combinations(everyone, half))
+    if comb(n_raters, half) <= MAX_SPLITS:  # with an even count, A | B and B | A are one split: keep A holding rater 0
+        firsts = [a for a in combinations(everyone, half) if n_raters % 2 or 0 in a]
     else:
         rng = np.random.default_rng(seed)
         firsts = [tuple(sorted(rng.choice(n_raters, half, replace=False))) for _ in range(MAX_SPLITS)]
