@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pose2clip.model.cli",  # cluster, fit
     "pose2clip.demo",  # demo
     "pose2clip.eval.rate",  # rate
+    "pose2clip.eval.ratings_merge",  # ratings merge
     "pose2clip.eval.cli",  # eval
 )
 

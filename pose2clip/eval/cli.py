@@ -1,13 +1,16 @@
 """`pose2clip eval`: score the paper's six methods against human ratings and write the report.
 
 POSES and TEXTS are the evaluation set (``pose2clip.eval.evalset``), RATINGS the raters' CSV
-(``pose2clip.eval.ratings``). Each selected method gives a (P, T) similarity matrix
+(``pose2clip.eval.ratings``); every input is checked before any method runs
+(``pose2clip.eval.inputs``). Each selected method gives a (P, T) similarity matrix
 (``pose2clip.eval.methods``); each is scored against the mean rating (the matrix score, its
-bootstrap 95% interval over poses, per text), Pose2CLIP is compared with each other method by
-a paired bootstrap, and ``report.md``, ``report.json`` and ``matrices.png`` are written to OUT
-(``pose2clip.eval.report``). ``--realism`` adds the render-realism probe on every render-based
-method's renders (``pose2clip.eval.realism``; needs the ``realism`` extra).
-"""
+bootstrap 95% interval over poses, per text) beside its chance level, the human ceiling and
+its normalised score (``pose2clip.eval.bounds``); every pair of methods is tested by one
+paired two-level bootstrap with Holm's correction and the methods ranked
+(``pose2clip.eval.ranking``), with their rank agreement (``pose2clip.eval.rank_agreement``);
+the report's six files are written to OUT (``pose2clip.eval.report``). ``--realism`` adds the
+render-realism probe on every render-based method's renders (``pose2clip.eval.realism``;
+needs the ``realism`` extra)."""
 
 from __future__ import annotations
 
@@ -50,7 +53,7 @@ class EvalOptions:
     vlm_rm_robot_goal: bool = True
     """VLM-RM's goal is the text with the robot subject (as text_prompt; VLM-RM's own goals), not as given"""
     resamples: int = 9999
-    """bootstrap resamples of the intervals and comparisons"""
+    """bootstrap resamples of the intervals and the ranking, and permutations of the chance level"""
     confidence: float = 0.95
     """confidence level of the intervals"""
     threads: int | None = None
@@ -88,7 +91,7 @@ class EvalArgs:
     ratings: Annotated[Positional[Path], arg(metavar="RATINGS")]
     """ratings: CSV rater,pose_id,text_id,score (score in [0, 1]; `pose2clip rate` writes the page that collects them)"""
     out: Annotated[Path, arg(aliases=("-o",))]
-    """report folder (report.md, report.json, matrices.png)"""
+    """report folder (report.md, report.json, matrices.png, forest.png, scores.csv, scores.tex)"""
     options: Annotated[EvalOptions, arg(name="")] = field(default_factory=EvalOptions)
 
 

@@ -124,6 +124,46 @@ def _parse_score(path: str, row: int, text: str) -> float:
     return value
 
 
+@dataclass(frozen=True)
+class RatingRow:
+    """One row of a ratings CSV as written: who rated which item how, on which showing, on which row."""
+
+    rater: str
+    pose_id: str
+    text_id: str
+    score: float
+    repeat: bool
+    row: int
+
+
+def read_rating_rows(path: str | os.PathLike) -> list[RatingRow]:
+    """The rows of a ratings CSV, each checked on its own (header, cell count, rater, score, repeat).
+
+    Ids are not checked against an evaluation set and duplicates are not looked for here
+    (:func:`read_ratings` does both). Errors are :class:`PoseDataError` naming file, row and field.
+    """
+    path = str(path)
+    content = read_csv_text(path, "a readable UTF-8 ratings CSV file")
+    reader = csv.reader(io.StringIO(content, newline=""))
+    columns = _read_header(path, reader)
+    rows = []
+    for cells in reader:
+        row = reader.line_num
+        if not any(cell.strip() for cell in cells):
+            continue
+        if len(cells) != len(columns):
+            raise _fail(path, row, "columns", f"{len(columns)} cells ({','.join(columns)})", f"{len(cells)} cells")
+        value = {name: cells[i].strip() for name, i in columns.items()}
+        if not value["rater"]:
+            raise _fail(path, row, "rater", "a rater's name", "an empty cell")
+        score = _parse_score(path, row, value["score"])
+        repeat = value.get("repeat", "0")
+        if repeat not in ("0", "1"):
+            raise _fail(path, row, "repeat", "0 or 1", repr(repeat))
+        rows.append(RatingRow(value["rater"], value["pose_id"], value["text_id"], score, repeat == "1", row))
+    return rows
+
+
 def read_ratings(path: str | os.PathLike, pose_ids: Sequence[str], text_ids: Sequence[str]) -> Ratings:
     """Read a ratings CSV onto the evaluation set's ``pose_ids`` x ``text_ids``.
 
@@ -141,37 +181,21 @@ def read_ratings(path: str | os.PathLike, pose_ids: Sequence[str], text_ids: Seq
     first: dict[tuple[str, int, int], tuple[float, int]] = {}  # (rater, pose, text) -> (score, row)
     second: dict[tuple[str, int, int], tuple[float, int]] = {}
     raters: dict[str, int] = {}
-    content = read_csv_text(path, "a readable UTF-8 ratings CSV file")
-    reader = csv.reader(io.StringIO(content, newline=""))
-    columns = _read_header(path, reader)
-    for cells in reader:
-        row = reader.line_num
-        if not any(cell.strip() for cell in cells):
-            continue
-        if len(cells) != len(columns):
-            raise _fail(path, row, "columns", f"{len(columns)} cells ({','.join(columns)})", f"{len(cells)} cells")
-        value = {name: cells[i].strip() for name, i in columns.items()}
-        if not value["rater"]:
-            raise _fail(path, row, "rater", "a rater's name", "an empty cell")
-        if value["pose_id"] not in pose_index:
-            raise _fail(path, row, "pose_id", f"one of the evaluation set's {len(pose_ids)} pose ids",
-                        f"unknown id {value['pose_id']!r}")
-        if value["text_id"] not in text_index:
-            raise _fail(path, row, "text_id", f"one of the evaluation set's {len(text_ids)} text ids",
-                        f"unknown id {value['text_id']!r}")
-        score = _parse_score(path, row, value["score"])
-        repeat = value.get("repeat", "0")
-        if repeat not in ("0", "1"):
-            raise _fail(path, row, "repeat", "0 or 1", repr(repeat))
-        key = (value["rater"], pose_index[value["pose_id"]], text_index[value["text_id"]])
-        seen = second if repeat == "1" else first
+    for r in read_rating_rows(path):
+        if r.pose_id not in pose_index:
+            raise _fail(path, r.row, "pose_id", f"one of the evaluation set's {len(pose_ids)} pose ids",
+                        f"unknown id {r.pose_id!r}")
+        if r.text_id not in text_index:
+            raise _fail(path, r.row, "text_id", f"one of the evaluation set's {len(text_ids)} text ids",
+                        f"unknown id {r.text_id!r}")
+        key = (r.rater, pose_index[r.pose_id], text_index[r.text_id])
+        seen = second if r.repeat else first
         if key in seen:
-            showing = "a repeat (repeat=1)" if repeat == "1" else "a first rating"
-            raise _fail(path, row, "rater,pose_id,text_id", f"{showing} of each item once per rater",
-                        f"a duplicate of row {seen[key][1]} ({value['rater']}, {value['pose_id']}, "
-                        f"{value['text_id']})")
-        seen[key] = (score, row)
-        raters.setdefault(value["rater"], len(raters))
+            showing = "a repeat (repeat=1)" if r.repeat else "a first rating"
+            raise _fail(path, r.row, "rater,pose_id,text_id", f"{showing} of each item once per rater",
+                        f"a duplicate of row {seen[key][1]} ({r.rater}, {r.pose_id}, {r.text_id})")
+        seen[key] = (r.score, r.row)
+        raters.setdefault(r.rater, len(raters))
     if not first:
         raise _fail(path, None, "rows", "at least one rating below the header", "none")
     for key, (_, row) in second.items():
