@@ -137,13 +137,18 @@ def _item(driver):
     return item.get_attribute("data-pose-id"), int(item.get_attribute("data-repeat")), [r.get_attribute("data-text-id") for r in rows]
 
 
-def _start(driver, name):
+def _start(driver, name, new_rater_confirmed=False):
+    """Type a name and start; ``new_rater_confirmed``: the page asks first (others have answers here), say yes."""
     from selenium.webdriver.common.by import By
 
     field = driver.find_element(By.ID, "rater")
     field.clear()
     field.send_keys(name)
     driver.find_element(By.ID, "begin").click()
+    if new_rater_confirmed:
+        _wait(lambda: driver.find_element(By.ID, "confirm").is_displayed())
+        assert f"No answers are stored for \u201c{name}\u201d" in driver.find_element(By.ID, "confirm-text").text
+        driver.find_element(By.ID, "confirm-yes").click()
     _wait(lambda: driver.find_element(By.ID, "item").is_displayed())
 
 
@@ -196,7 +201,12 @@ def test_page_in_headless_chromium(page, eval_set, tmp_path):
         assert "3 of 8 items rated" in driver.find_element(By.ID, "progress-text").text
 
         driver.save_screenshot(str(tmp_path / "before-reload.png"))
-        driver.refresh()  # the answers, the rater and the position are kept
+        driver.refresh()  # the answers, the rater and the position are kept, once the rater confirms the name
+        _wait(lambda: driver.find_element(By.ID, "confirm").is_displayed())
+        assert not driver.find_element(By.ID, "item").is_displayed()
+        assert driver.find_element(By.ID, "confirm-yes").text == "Continue as \u201calice, the first\u201d"
+        assert "(9 answers stored)" in driver.find_element(By.ID, "confirm-text").text
+        driver.find_element(By.ID, "confirm-yes").click()
         _wait(lambda: driver.find_element(By.ID, "item").is_displayed())
         assert "alice, the first" in driver.find_element(By.ID, "rater-label").text
         assert "Item 4 of 8" in driver.find_element(By.ID, "item-label").text
@@ -227,7 +237,7 @@ def test_page_in_headless_chromium(page, eval_set, tmp_path):
         # the order is the rater's: the same for the same name, another for another name
         assert driver.execute_script(SCHEDULE, "alice, the first") == [[p, r, t] for p, r, t in shown]
         driver.find_element(By.ID, "switch-rater").click()
-        _start(driver, "bob")
+        _start(driver, "bob", new_rater_confirmed=True)
         bob = driver.execute_script(SCHEDULE, "bob")
         assert list(_item(driver)) == bob[0] and bob != driver.execute_script(SCHEDULE, "alice, the first")
     finally:
@@ -247,3 +257,114 @@ def test_page_in_headless_chromium(page, eval_set, tmp_path):
     assert np.isfinite(ratings.ground_truth).all()
     assert set(ratings.retest()) == {"alice, the first"} and ratings.retest()["alice, the first"][1] == 2 * TEXTS
     assert load_eval_poses(eval_set[0]).ids == pose_ids
+
+
+# --- the page at phone, tablet and laptop sizes; clicks, keys, pauses, names -----------------------
+
+NEEDS_CHROMIUM = pytest.mark.skipif(CHROMIUM is None or CHROMEDRIVER is None,
+                                    reason="needs Debian's chromium and chromium-driver")
+GEOMETRY = """
+const vw = window.innerWidth, out = {vw: vw, scroll: document.documentElement.scrollWidth, rows: []};
+const box = (el) => { const r = el.getBoundingClientRect(); return [r.left, r.right, r.top, r.bottom]; };
+for (const row of document.querySelectorAll('#ratings .rating')) {
+  out.rows.push({text: box(row.querySelector('.text')), slider: box(row.querySelector('input')),
+                 value: box(row.querySelector('.value')), low: box(row.querySelector('.low')),
+                 high: box(row.querySelector('.high'))});
+}
+out.sheet = box(document.getElementById('sheet'));
+out.buttons = ['next', 'back', 'export'].map((id) => box(document.getElementById(id)));
+return out;
+"""
+
+
+def _viewport(driver, width, height):
+    driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                           {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": width < 700})
+
+
+@NEEDS_CHROMIUM
+@pytest.mark.parametrize("width,height", [(360, 740), (768, 1024), (1366, 768)])
+def test_page_fits_and_its_sliders_work_at_each_size(page, tmp_path, width, height):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    driver = _browser(tmp_path)
+    try:
+        _viewport(driver, width, height)
+        driver.get(page.as_uri())
+        _start(driver, "geometry")
+        driver.save_screenshot(str(tmp_path / f"page-{width}.png"))
+        g = driver.execute_script(GEOMETRY)
+        assert g["vw"] == width and g["scroll"] <= width  # nothing sticks out sideways
+        for row in g["rows"]:
+            for part in ("text", "slider", "value", "low", "high"):
+                left, right, _, _ = row[part]
+                assert 0 <= left and right <= width, (part, row[part])
+            assert row["slider"][1] - row["slider"][0] >= 150  # long enough to aim at
+            assert row["slider"][3] - row["slider"][2] >= 24  # tall enough to touch
+        for left, right, _, _ in g["buttons"]:
+            assert 0 <= left and right <= width
+        assert g["sheet"][3] - g["sheet"][2] >= (150 if width < 700 else 60)  # the views stay legible
+        if width < 700:  # the text above its slider
+            assert all(row["text"][3] <= row["slider"][2] + 1 for row in g["rows"])
+
+        rows = driver.find_elements(By.CSS_SELECTOR, "#ratings .rating")
+        for k, row in enumerate(rows):
+            slider = row.find_element(By.CSS_SELECTOR, "input[type=range]")
+            driver.execute_script("arguments[0].scrollIntoView({block: 'center'})", slider)
+            assert "unrated" in row.get_attribute("class")
+            assert row.find_element(By.CSS_SELECTOR, ".value").text == "unrated"
+            offset = 0 if k == 0 else int((0.9 - 0.5) * slider.size["width"])  # the first: its very centre
+            ActionChains(driver).move_to_element_with_offset(slider, offset, 0).click().perform()
+            assert "unrated" not in row.get_attribute("class")
+            value = float(row.find_element(By.CSS_SELECTOR, ".value").text)
+            assert abs(value - (0.5 if k == 0 else 0.9)) < 0.06
+        assert driver.find_element(By.ID, "next").is_enabled()  # the centre click counted
+    finally:
+        driver.quit()
+
+
+@NEEDS_CHROMIUM
+def test_keyboard_pause_points_and_a_mistyped_name(page, tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    paused = tmp_path / "paused.html"
+    content = page.read_text()
+    assert content.count('"pause_every": 20') == 1
+    paused.write_text(content.replace('"pause_every": 20', '"pause_every": 2'))
+    driver = _browser(tmp_path)
+    try:
+        driver.get(paused.as_uri())
+        _start(driver, "alice")
+        for item in range(2):
+            first = driver.find_element(By.CSS_SELECTOR, "#ratings input[type=range]")
+            driver.execute_script("arguments[0].focus()", first)
+            active = driver.switch_to.active_element
+            active.send_keys(Keys.ARROW_RIGHT, Keys.ARROW_RIGHT, Keys.ARROW_RIGHT, Keys.ENTER)  # 0.53, then on
+            for _ in range(TEXTS - 1):
+                driver.switch_to.active_element.send_keys(Keys.ENTER)  # 0.50 as shown: an answer too
+            assert driver.switch_to.active_element.get_attribute("id") == "next"
+            values = [r.find_element(By.CSS_SELECTOR, ".value").text
+                      for r in driver.find_elements(By.CSS_SELECTOR, "#ratings .rating")]
+            assert values == ["0.53"] + ["0.50"] * (TEXTS - 1)
+            driver.switch_to.active_element.send_keys(Keys.ENTER)  # Next, by keyboard
+        _wait(lambda: driver.find_element(By.ID, "pause").is_displayed())  # after every 2 items
+        assert "2 of 8 items rated" in driver.find_element(By.ID, "pause-text").text
+        assert not driver.find_element(By.ID, "item").is_displayed()
+        driver.find_element(By.ID, "continue").click()
+        assert "Item 3 of 8" in driver.find_element(By.ID, "item-label").text
+
+        driver.find_element(By.ID, "switch-rater").click()
+        field = driver.find_element(By.ID, "rater")
+        field.send_keys("alcie")  # a typo: the page asks before starting a new order
+        driver.find_element(By.ID, "begin").click()
+        _wait(lambda: driver.find_element(By.ID, "confirm").is_displayed())
+        assert "Raters with answers here: alice" in driver.find_element(By.ID, "confirm-text").text
+        driver.find_element(By.ID, "confirm-no").click()
+        assert not driver.find_element(By.ID, "confirm").is_displayed()
+        assert not driver.find_element(By.ID, "item").is_displayed()
+        _start(driver, "alice")  # her own name: no question, her place kept
+        assert "Item 3 of 8" in driver.find_element(By.ID, "item-label").text
+    finally:
+        driver.quit()

@@ -27,7 +27,7 @@ from typing import Annotated
 import numpy as np
 from tyro.conf import OmitArgPrefixes, Positional, arg
 
-from pose2clip.checks import within
+from pose2clip.checks import at_least, within
 from pose2clip.cli_app import Command
 from pose2clip.render.views import RenderSpec
 
@@ -46,11 +46,14 @@ class RateOptions:
     """share of the poses each rater sees a second time (at least one when above 0)"""
     title: str = "How well does each sentence describe the pose?"
     """the page's heading"""
+    pause_every: int = 20
+    """offer a pause after every this many items (0: never)"""
     progress: bool = True
     """show a progress bar while rendering"""
 
     def __post_init__(self) -> None:
         within(self, "repeat_share", 0.0, 1.0)
+        at_least(self, 0, "pause_every")
 
 
 @dataclass
@@ -105,8 +108,9 @@ def render_sheets(poses: dict[str, np.ndarray], spec: RenderSpec, progress: bool
 
 
 def rating_page(pose_ids: list[str], sheets: list[str], text_ids: list[str], texts: list[str],
-                repeats: int, title: str) -> str:
-    """The page's HTML: the template with its title and its data (poses with their sheets, texts, repeats)."""
+                repeats: int, title: str, pause_every: int = 20) -> str:
+    """The page's HTML: the template with its title and its data (poses with their sheets, texts, repeats,
+    the pause interval; the page id hashes all but the pause interval, so changing it keeps raters' answers)."""
     if len(pose_ids) != len(sheets):
         raise ValueError(f"sheets: expected one per pose ({len(pose_ids)}), found {len(sheets)}")
     if len(text_ids) != len(texts) or not text_ids:
@@ -115,6 +119,7 @@ def rating_page(pose_ids: list[str], sheets: list[str], text_ids: list[str], tex
     data = {
         "page_id": hashlib.sha256(content.encode()).hexdigest()[:16],
         "repeats": repeats,
+        "pause_every": pause_every,
         "poses": [{"id": p, "image": s} for p, s in zip(pose_ids, sheets, strict=True)],
         "texts": [{"id": i, "text": t} for i, t in zip(text_ids, texts, strict=True)],
     }
@@ -138,7 +143,8 @@ def write_rating_page(poses_path: Path, texts_path: Path, out: Path, options: Ra
     texts = load_texts(texts_path)
     sheets = render_sheets(poses.poses, options.render, options.progress)
     repeats = repeat_count(len(poses), options.repeat_share)
-    page = rating_page(list(poses.ids), sheets, list(texts.ids), list(texts.texts), repeats, options.title)
+    page = rating_page(list(poses.ids), sheets, list(texts.ids), list(texts.texts), repeats, options.title,
+                       options.pause_every)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, page)
     return {"page": str(out), "poses": len(poses), "texts": len(texts.ids), "repeats": repeats,
