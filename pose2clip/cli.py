@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pose2clip.demo",  # demo
     "pose2clip.eval.rate",  # rate
     "pose2clip.eval.ratings_merge",  # ratings merge
+    "pose2clip.eval.pairwise",  # ratings from-pairwise
     "pose2clip.eval.cli",  # eval
 )
 

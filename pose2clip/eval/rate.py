@@ -48,12 +48,16 @@ class RateOptions:
     """the page's heading"""
     pause_every: int = 20
     """offer a pause after every this many items (0: never)"""
+    pairwise: bool = False
+    """pairwise mode: two poses per item, "which fits the text better?" (export: rater,text_id,pose_a,pose_b,choice)"""
+    pairs_per_text: int = 0
+    """pairwise mode: random pose pairs per text and rater (0: twice the number of poses)"""
     progress: bool = True
     """show a progress bar while rendering"""
 
     def __post_init__(self) -> None:
         within(self, "repeat_share", 0.0, 1.0)
-        at_least(self, 0, "pause_every")
+        at_least(self, 0, "pause_every", "pairs_per_text")
 
 
 @dataclass
@@ -108,18 +112,22 @@ def render_sheets(poses: dict[str, np.ndarray], spec: RenderSpec, progress: bool
 
 
 def rating_page(pose_ids: list[str], sheets: list[str], text_ids: list[str], texts: list[str],
-                repeats: int, title: str, pause_every: int = 20) -> str:
+                repeats: int, title: str, pause_every: int = 20, pairs_per_text: int | None = None) -> str:
     """The page's HTML: the template with its title and its data (poses with their sheets, texts, repeats,
-    the pause interval; the page id hashes all but the pause interval, so changing it keeps raters' answers)."""
+    the pause interval; the page id hashes all but the pause interval, so changing it keeps raters' answers).
+    ``pairs_per_text``: a pairwise page with that many pairs per text (None: the slider page)."""
     if len(pose_ids) != len(sheets):
         raise ValueError(f"sheets: expected one per pose ({len(pose_ids)}), found {len(sheets)}")
     if len(text_ids) != len(texts) or not text_ids:
         raise ValueError(f"texts: expected one text per text id and at least one, found {len(texts)} for {len(text_ids)} ids")
-    content = json.dumps([pose_ids, sheets, text_ids, texts, repeats], ensure_ascii=False)
+    task = [pose_ids, sheets, text_ids, texts, repeats] + ([] if pairs_per_text is None else ["pairwise", pairs_per_text])
+    content = json.dumps(task, ensure_ascii=False)
     data = {
         "page_id": hashlib.sha256(content.encode()).hexdigest()[:16],
         "repeats": repeats,
         "pause_every": pause_every,
+        "mode": "sliders" if pairs_per_text is None else "pairwise",
+        "pairs_per_text": pairs_per_text or 0,
         "poses": [{"id": p, "image": s} for p, s in zip(pose_ids, sheets, strict=True)],
         "texts": [{"id": i, "text": t} for i, t in zip(text_ids, texts, strict=True)],
     }
@@ -143,12 +151,14 @@ def write_rating_page(poses_path: Path, texts_path: Path, out: Path, options: Ra
     texts = load_texts(texts_path)
     sheets = render_sheets(poses.poses, options.render, options.progress)
     repeats = repeat_count(len(poses), options.repeat_share)
+    pairs = (options.pairs_per_text or 2 * len(poses)) if options.pairwise else None
     page = rating_page(list(poses.ids), sheets, list(texts.ids), list(texts.texts), repeats, options.title,
-                       options.pause_every)
+                       options.pause_every, pairs)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, page)
+    items = len(texts.ids) * pairs if pairs else len(poses) + repeats
     return {"page": str(out), "poses": len(poses), "texts": len(texts.ids), "repeats": repeats,
-            "items": len(poses) + repeats, "bytes": len(page.encode())}
+            "mode": "pairwise" if pairs else "sliders", "items": items, "bytes": len(page.encode())}
 
 
 def run_rate(args: RateArgs) -> int:
