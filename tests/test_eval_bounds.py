@@ -119,7 +119,8 @@ def test_ceiling_leave_one_rater_out_and_split_half_by_hand(ratings):
     assert ceiling.leave_one_out == pytest.approx(np.mean(loo), abs=1e-9)
     assert ceiling.value == ceiling.leave_one_out
     assert list(ceiling.per_rater.values()) == pytest.approx(loo, abs=1e-9)
-    assert ceiling.split_half == pytest.approx(np.mean(splits), abs=1e-9) and ceiling.n_splits == 3  # {01|23, 02|13, 03|12}
+    assert ceiling.split_half == pytest.approx(np.mean(splits), abs=1e-9)
+    assert ceiling.n_splits == 3  # 01|23, 02|13, 03|12
     assert ceiling.low <= ceiling.value <= ceiling.high < 1
 
 

@@ -92,7 +92,8 @@ def test_a_pairwise_session_round_trips_into_a_score(tmp_path, capsys):
         _start(driver, "pat")
         for step in range(8):
             text_id = driver.find_element(By.ID, "item").get_attribute("data-text-id")
-            a = driver.execute_script("const it = items[state.current]; return [DATA.poses[it.a].id, DATA.poses[it.b].id]")
+            a = driver.execute_script("const it = items[state.current]; "
+                                      "return [DATA.poses[it.a].id, DATA.poses[it.b].id]")
             # the rule: on 'up' the lower-numbered pose fits better, on 'down' the higher one
             better_a = (ids.index(a[0]) < ids.index(a[1])) == (text_id == "up")
             if step % 2:

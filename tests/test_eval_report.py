@@ -9,7 +9,8 @@ import pytest
 from PIL import Image
 
 from pose2clip.eval.ratings import Agreement
-from pose2clip.eval.report import CELL_IN, DPI, PAPER_SCORES, THUMB_ROW_IN, crop_thumbnails, write_report
+from pose2clip.eval.figures import CELL_IN, DPI, THUMB_ROW_IN, crop_thumbnails
+from pose2clip.eval.report import PAPER_SCORES, write_report
 from pose2clip.eval.score import compare_all, score_method
 
 P, T = 8, 4

@@ -43,7 +43,8 @@ def read_pairwise(path: str | os.PathLike, pose_ids: Sequence[str], text_ids: Se
     reader = csv.reader(io.StringIO(read_csv_text(path, "a readable UTF-8 pairwise CSV file"), newline=""))
     header = [c.strip().lower() for c in next(reader, [])]
     if tuple(header) != PAIR_HEADER:
-        raise PoseDataError(f"{path}, row 1", "header", ",".join(PAIR_HEADER), repr(",".join(header)) or "an empty file")
+        found = repr(",".join(header)) if header else "an empty file"
+        raise PoseDataError(f"{path}, row 1", "header", ",".join(PAIR_HEADER), found)
     out: dict[int, list] = {t: [] for t in range(len(text_ids))}
     for cells in reader:
         row = reader.line_num

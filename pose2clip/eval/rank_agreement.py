@@ -34,7 +34,7 @@ class RankAgreement:
 
 
 def _per_text(m: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """For (n, P, T) stacks: per-text Spearman (n, T), Kendall tau-b (n, T), and per-stack pairs agreed / ordered (n,)."""
+    """For (n, P, T) stacks: per-text Spearman (n, T), Kendall tau-b (n, T), pairs agreed and ordered (n,)."""
     rm, rg = rankdata(m, axis=1), rankdata(g, axis=1)
     rm, rg = rm - rm.mean(axis=1, keepdims=True), rg - rg.mean(axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):

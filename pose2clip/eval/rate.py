@@ -120,7 +120,9 @@ def rating_page(pose_ids: list[str], sheets: list[str], text_ids: list[str], tex
         raise ValueError(f"sheets: expected one per pose ({len(pose_ids)}), found {len(sheets)}")
     if len(text_ids) != len(texts) or not text_ids:
         raise ValueError(f"texts: expected one text per text id and at least one, found {len(texts)} for {len(text_ids)} ids")
-    task = [pose_ids, sheets, text_ids, texts, repeats] + ([] if pairs_per_text is None else ["pairwise", pairs_per_text])
+    task = [pose_ids, sheets, text_ids, texts, repeats]
+    if pairs_per_text is not None:  # a pairwise page is another task: its own id
+        task += ["pairwise", pairs_per_text]
     content = json.dumps(task, ensure_ascii=False)
     data = {
         "page_id": hashlib.sha256(content.encode()).hexdigest()[:16],

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from pose2clip.eval.bounds import Ceiling, Chance
-from pose2clip.eval.figures import CELL_IN, DPI, THUMB_ROW_IN, crop_thumbnails, plot_forest, plot_matrices
+from pose2clip.eval.figures import plot_forest, plot_matrices
 from pose2clip.eval.rank_agreement import RankAgreement
 from pose2clip.eval.ranking import Ranking
 from pose2clip.eval.ratings import Agreement
@@ -118,8 +118,9 @@ def _chance_data(chance: Chance | None) -> dict[str, Any] | None:
 
 def _interval_data(interval: Interval | None) -> dict[str, Any] | None:
     return None if interval is None else {
-        "value": interval.value, "interval": [interval.low, interval.high], "confidence_level": interval.confidence_level,
-        "n_resamples": interval.n_resamples, "interval_method": interval.method}
+        "value": interval.value, "interval": [interval.low, interval.high],
+        "confidence_level": interval.confidence_level, "n_resamples": interval.n_resamples,
+        "interval_method": interval.method}
 
 
 def _rank_agreement_data(agreement: RankAgreement | None, text_ids: Sequence[str]) -> dict[str, Any] | None:

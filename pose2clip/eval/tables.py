@@ -51,7 +51,8 @@ def score_rows(data: Mapping[str, Any]) -> list[dict[str, Any]]:
         chance, norm, ra = m.get("chance"), m.get("normalized_score"), m.get("rank_agreement")
         rows.append({
             "rank": rank if ranking else None, "method": name, "score": m["score"],
-            "score_low": m["interval"][0], "score_high": m["interval"][1], "score_interval_method": m["interval_method"],
+            "score_low": m["interval"][0], "score_high": m["interval"][1],
+            "score_interval_method": m["interval_method"],
             "two_level_low": _get(ranking, "scores", name, "interval", 0),
             "two_level_high": _get(ranking, "scores", name, "interval", 1),
             "chance_mean": _get(chance, "mean"), "chance_low": _get(chance, "range", 0),
@@ -61,7 +62,8 @@ def score_rows(data: Mapping[str, Any]) -> list[dict[str, Any]]:
             "ceiling_method": _get(ceiling, "method"),
             "spearman": _get(ra, "spearman", "value"), "spearman_low": _get(ra, "spearman", "interval", 0),
             "spearman_high": _get(ra, "spearman", "interval", 1),
-            "kendall_tau_b": _get(ra, "kendall_tau_b", "value"), "kendall_low": _get(ra, "kendall_tau_b", "interval", 0),
+            "kendall_tau_b": _get(ra, "kendall_tau_b", "value"),
+            "kendall_low": _get(ra, "kendall_tau_b", "interval", 0),
             "kendall_high": _get(ra, "kendall_tau_b", "interval", 1),
             "preference_accuracy": _get(ra, "preference_accuracy", "value"),
             "preference_low": _get(ra, "preference_accuracy", "interval", 0),
