@@ -21,7 +21,7 @@ from pose2clip.eval.rank_agreement import rank_agreement
 from pose2clip.eval.ranking import rank_methods
 from pose2clip.eval.ratings import agreement, read_ratings
 from pose2clip.eval.report import write_report
-from pose2clip.eval.score import score_method
+from pose2clip.eval.score import per_text_intervals, score_method
 from pose2clip.eval.tables import CSV_COLUMNS, latex_escape
 
 P, T, R = 10, 3, 4
@@ -57,7 +57,8 @@ def report(tmp_path_factory):
                          normalized={n: normalized_score(m, g, chance[n], ratings, n_resamples=300)
                                      for n, m in matrices.items()},
                          ranking=rank_methods(matrices, ratings, TEXT_IDS, n_resamples=500),
-                         rank_agreement={n: rank_agreement(m, g, n_resamples=100) for n, m in matrices.items()})
+                         rank_agreement={n: rank_agreement(m, g, n_resamples=100) for n, m in matrices.items()},
+                         per_text_interval={n: per_text_intervals(m, g, n_resamples=200) for n, m in matrices.items()})
     return files, json.loads(files.json.read_text())
 
 
@@ -104,6 +105,8 @@ def test_report_md_is_escaped_and_warns_first(report):
     assert "| my_method |" in md  # an underscore inside a word is not emphasis: left as it is
     assert "- seed: 0" in md  # the run, one line per field
     assert "## Ranking" in md and "## Rank agreement" in md
+    per_text = next(line for line in md.splitlines() if line.startswith("| t1 |"))
+    assert per_text.count("[") == 3  # each method's per-text score with its interval
 
 
 def test_forest_plot_is_written(report):

@@ -164,3 +164,16 @@ def test_score_method_bundles_everything():
     np.testing.assert_allclose(r.normalized, normalize_columns(M_RAW))
     np.testing.assert_allclose(r.per_text, HAND_PER_TEXT)
     np.testing.assert_array_equal(r.matrix, M_RAW)
+
+
+def test_per_text_intervals_match_the_pose_bootstrap_of_each_column():
+    from pose2clip.eval.score import per_text_intervals
+
+    m, g = _pair(seed=5, poses=30, texts=3)
+    bounds = per_text_intervals(m, g, n_resamples=4000, seed=1)
+    assert bounds.shape == (3, 2)
+    for t in range(3):
+        column = bootstrap_score(m[:, [t]], g[:, [t]], n_resamples=4000, seed=2, method="percentile")
+        np.testing.assert_allclose(bounds[t], (column.low, column.high), atol=0.03)
+        assert bounds[t, 0] <= per_text_scores(m, g)[t] <= bounds[t, 1]
+    np.testing.assert_array_equal(per_text_intervals(g, g, n_resamples=100), np.ones((3, 2)))

@@ -130,7 +130,7 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     from pose2clip.eval.rank_agreement import DEFAULT_RESAMPLES as RANK_RESAMPLES
     from pose2clip.eval.rank_agreement import rank_agreement
     from pose2clip.eval.ranking import rank_methods
-    from pose2clip.eval.score import score_method
+    from pose2clip.eval.score import per_text_intervals, score_method
 
     if o.threads:
         torch.set_num_threads(o.threads)
@@ -165,6 +165,8 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     chance = {r.name: chance_level(matrices[r.name], ratings.ground_truth, r.score.value, r.name, texts.ids,
                                    o.resamples, o.clip.seed, o.confidence) for r in results}
     ceiling = human_ceiling(ratings, o.resamples, o.clip.seed, o.confidence)
+    text_intervals = {n: per_text_intervals(matrices[n], ratings.ground_truth, n, texts.ids, o.resamples, o.clip.seed,
+                                            o.confidence) for n in names}
     normalized = {n: normalized_score(matrices[n], ratings.ground_truth, chance[n], ratings, n, texts.ids,
                                       o.resamples, o.clip.seed, o.confidence) for n in names}
     ranking = rank_methods(matrices, ratings, texts.ids, o.resamples, o.clip.seed, o.confidence) \
@@ -181,7 +183,8 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     }
     files = write_report(args.out, results, ratings.ground_truth, poses.ids, texts.ids, texts.texts,
                          thumbnails=thumbnails, agreement=agreement(ratings), realism=realism, run=run,
-                         chance=chance, ceiling=ceiling, normalized=normalized, ranking=ranking, rank_agreement=ranks)
+                         chance=chance, ceiling=ceiling, normalized=normalized, ranking=ranking, rank_agreement=ranks,
+                         per_text_interval=text_intervals)
     summary = {
         "scores": {r.name: {"score": round(r.score.value, 4), "low": round(r.score.low, 4),
                             "high": round(r.score.high, 4), "chance": round(chance[r.name].mean, 4),

@@ -156,9 +156,10 @@ def report_data(results: Sequence[MethodScore], ground_truth: np.ndarray, pose_i
                 comparisons: Sequence[Comparison] = (), realism: Mapping[str, Any] | None = None,
                 run: Mapping[str, Any] | None = None, chance: Mapping[str, Chance] | None = None,
                 ceiling: Ceiling | None = None, normalized: Mapping[str, Interval | None] | None = None,
-                ranking: Ranking | None = None,
-                rank_agreement: Mapping[str, RankAgreement] | None = None) -> dict[str, Any]:
+                ranking: Ranking | None = None, rank_agreement: Mapping[str, RankAgreement] | None = None,
+                per_text_interval: Mapping[str, np.ndarray] | None = None) -> dict[str, Any]:
     """Everything the report says, as the JSON-ready dict that ``report.json`` holds."""
+    per_text_interval = per_text_interval or {}
     chance, normalized, rank_agreement = chance or {}, normalized or {}, rank_agreement or {}
     data: dict[str, Any] = {
         "schema": REPORT_SCHEMA,
@@ -171,6 +172,8 @@ def report_data(results: Sequence[MethodScore], ground_truth: np.ndarray, pose_i
                 "score": r.score.value, "interval": [r.score.low, r.score.high],
                 "confidence_level": r.score.confidence_level, "n_resamples": r.score.n_resamples,
                 "interval_method": r.score.method, "per_text": dict(zip(text_ids, r.per_text)),
+                "per_text_interval": None if r.name not in per_text_interval else dict(
+                    zip(text_ids, np.asarray(per_text_interval[r.name]).tolist())),
                 "paper_score": PAPER_SCORES.get(r.name),
                 "chance": _chance_data(chance.get(r.name)),
                 "normalized_score": _interval_data(normalized.get(r.name)),
@@ -355,14 +358,22 @@ def report_markdown(data: Mapping[str, Any], png_name: str = "matrices.png") -> 
                          f"[{_fmt(c['interval'][0])}, {_fmt(c['interval'][1])}] | {_fmt(c['p_value'], 4)} | "
                          f"{_fmt(c['sign_flip_share'], 4)} |")
         lines.append("")
-    lines += ["## Per text", "",
-              "| text_id | text | raters' Spearman | " + " | ".join(_cell(n) for n in methods) + " |",
+    intervals = any(m.get("per_text_interval") for m in methods.values())
+    lines += ["## Per text", ""]
+    if intervals:
+        lines += ["Each method's score on each text alone, with its 95% percentile interval over pose resamples.", ""]
+    lines += ["| text_id | text | raters' Spearman | " + " | ".join(_cell(n) for n in methods) + " |",
               "|---|---|---|" + "---|" * len(methods)]
     spearman = agreement["pairwise_spearman_per_text"] if agreement else {}
+
+    def per_text(m: Mapping[str, Any], tid: str) -> str:
+        bounds = (m.get("per_text_interval") or {}).get(tid)
+        return _fmt(m["per_text"][tid]) + ("" if bounds is None else f" [{_fmt(bounds[0])}, {_fmt(bounds[1])}]")
+
     for t in texts:
         tid = t["text_id"]
         lines.append(f"| {_cell(tid)} | {_cell(t['text'])} | {_fmt(spearman.get(tid))} | "
-                     + " | ".join(_fmt(m["per_text"][tid]) for m in methods.values()) + " |")
+                     + " | ".join(per_text(m, tid) for m in methods.values()) + " |")
     lines.append("")
     if agreement:
         lines += ["## Rater agreement", "",
@@ -387,8 +398,8 @@ def write_report(out_dir: str | os.PathLike, results: Sequence[MethodScore], gro
                  comparisons: Sequence[Comparison] = (), realism: Mapping[str, Any] | None = None,
                  run: Mapping[str, Any] | None = None, chance: Mapping[str, Chance] | None = None,
                  ceiling: Ceiling | None = None, normalized: Mapping[str, Interval | None] | None = None,
-                 ranking: Ranking | None = None,
-                 rank_agreement: Mapping[str, RankAgreement] | None = None) -> ReportFiles:
+                 ranking: Ranking | None = None, rank_agreement: Mapping[str, RankAgreement] | None = None,
+                 per_text_interval: Mapping[str, np.ndarray] | None = None) -> ReportFiles:
     """Write ``report.md``, ``report.json`` and ``matrices.png`` into ``out_dir`` (created if needed).
 
     Args:
@@ -406,12 +417,13 @@ def write_report(out_dir: str | os.PathLike, results: Sequence[MethodScore], gro
         normalized: method -> its normalised score (``bounds.normalized_score``).
         ranking: every pair tested and the methods ranked (``ranking.rank_methods``).
         rank_agreement: method -> its Spearman, Kendall and preference accuracy (``rank_agreement``).
+        per_text_interval: method -> (T, 2) its per-text scores' intervals (``score.per_text_intervals``).
     """
     _check_inputs(results, ground_truth, pose_ids, text_ids, texts, thumbnails)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = report_data(results, ground_truth, pose_ids, text_ids, texts, agreement, comparisons, realism, run,
-                       chance, ceiling, normalized, ranking, rank_agreement)
+                       chance, ceiling, normalized, ranking, rank_agreement, per_text_interval)
     files = ReportFiles(*(out / name for name in REPORT_FILES))
     n_raters = f"mean of {agreement.n_raters} raters" if agreement else "mean rating"
     panels = [(f"ground truth\n({n_raters})", np.asarray(data["ground_truth"]["normalized"], dtype=np.float64))]

@@ -156,6 +156,22 @@ def per_text_scores(matrix: np.ndarray, ground_truth: np.ndarray, name: str = "m
     return _ratio_score((m - g) ** 2, m**2 + g**2, axis=0)
 
 
+def per_text_intervals(matrix: np.ndarray, ground_truth: np.ndarray, name: str = "method",
+                       text_ids: Sequence[str] | None = None, n_resamples: int = DEFAULT_RESAMPLES,
+                       seed: int | None = 0, confidence_level: float = 0.95) -> np.ndarray:
+    """(T, 2) each text's score's percentile interval over pose resamples (the columns normalised over
+    all poses, each resample's score the ratio over its drawn poses, as for the whole matrix)."""
+    m, g = _normalized_pair(matrix, ground_truth, name, text_ids)
+    rng = np.random.default_rng(seed)
+    n_poses = m.shape[0]
+    weights = rng.multinomial(n_poses, np.full(n_poses, 1.0 / n_poses), size=n_resamples).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        num, den = weights @ ((m - g) ** 2), weights @ (m**2 + g**2)  # (B, T)
+        resampled = np.where(den > 0, 1.0 - np.sqrt(num / den), 1.0)
+    tail = (1.0 - confidence_level) / 2.0
+    return np.quantile(resampled, [tail, 1.0 - tail], axis=0).T
+
+
 def _bootstrap(data: tuple[np.ndarray, ...], statistic, value: float, n_resamples: int, seed: int | None,
                confidence_level: float, method: str) -> tuple[Interval, np.ndarray]:
     """scipy's bootstrap over poses (paired arrays); a degenerate distribution gives (value, value)."""
