@@ -166,3 +166,22 @@ def test_headers_in_capitals_are_the_same_headers(evalset, tmp_path):
     content = evalset["texts"].read_text()
     texts.write_text("TEXT_ID,Text,GROUP" + content[content.index("\n"):])
     assert load_texts(texts).ids == evalset["text_ids"]
+
+
+def test_a_pose_file_whose_sequence_index_points_past_its_sequences(evalset, tmp_path):
+    from pose2clip.eval.evalset import load_eval_poses
+
+    with np.load(evalset["poses"]) as archive:
+        arrays = dict(archive)
+    arrays["sequence_index"] = arrays["sequence_index"].copy()
+    arrays["sequence_index"][1] = POSES + 3
+    bad = tmp_path / "poses.npz"
+    np.savez(bad, **arrays)
+    with pytest.raises(PoseDataError, match=rf"field 'sequence_index': expected integers in \[0, {POSES - 1}\]"):
+        load_eval_poses(bad)
+    arrays.pop("sources")
+    arrays["sources"] = np.array(["x"] * (POSES + 1))
+    arrays["sequence_index"][1] = 0
+    np.savez(bad, **arrays)
+    with pytest.raises(PoseDataError, match=rf"field 'sources': expected one row per sequence \({POSES} rows"):
+        load_eval_poses(bad)
