@@ -72,7 +72,7 @@ def test_a_pairwise_session_round_trips_into_a_score(tmp_path, capsys):
 
     from pose2clip.eval.evalset import write_eval_poses, write_texts
     from pose2clip.testing.generator import random_poses
-    from tests.test_eval_rate_page import _browser, _start, _wait
+    from test_eval_rate_page import _browser, _start, _wait  # the browser helpers (pytest puts tests/ on the path)
 
     seq = random_poses(5, seed=2)
     ids = [f"random/{i}" for i in range(5)]
