@@ -129,3 +129,17 @@ def test_rank_agreement_matches_scipy(known):
         assert interval.low <= interval.value <= interval.high
     perfect = rank_agreement(g, g, n_resamples=100)
     assert perfect.spearman.value == perfect.kendall.value == perfect.preference_accuracy.value == 1.0
+
+
+def test_drawing_the_texts_too_widens_the_intervals(known):
+    ratings, matrices = known
+    pair = {"near": matrices["near"], "shuffled": matrices["shuffled"]}
+    without = rank_methods(pair, ratings, TEXT_IDS, n_resamples=2000, seed=0)
+    with_texts = rank_methods(pair, ratings, TEXT_IDS, n_resamples=2000, seed=0, resample_texts=True)
+    assert with_texts.resampling == "poses, raters and texts" and without.resampling == "poses and raters"
+    assert with_texts.scores["near"].value == without.scores["near"].value  # the point is the same
+    width = {k: r.pairs[0].difference.high - r.pairs[0].difference.low for k, r in (("w", with_texts), ("o", without))}
+    assert width["w"] > width["o"]
+    one = type(ratings)(**{**ratings.__dict__, "raters": ratings.raters[:1], "per_rater": ratings.per_rater[:1],
+                           "repeats": ratings.repeats[:1], "rows": ratings.rows[:1]})
+    assert resampled_scores(pair, one, TEXT_IDS, 50, resample_texts=True)[2] == "poses and texts"

@@ -56,6 +56,8 @@ class EvalOptions:
     """bootstrap resamples of the intervals and the ranking, and permutations of the chance level"""
     confidence: float = 0.95
     """confidence level of the intervals"""
+    resample_texts: bool = False
+    """the ranking's bootstrap also draws the texts (its conclusions then reach to other texts like these)"""
     threads: int | None = None
     """torch CPU threads (None: torch's default)"""
     progress: bool = True
@@ -169,7 +171,7 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
                                             o.confidence) for n in names}
     normalized = {n: normalized_score(matrices[n], ratings.ground_truth, chance[n], ratings, n, texts.ids,
                                       o.resamples, o.clip.seed, o.confidence) for n in names}
-    ranking = rank_methods(matrices, ratings, texts.ids, o.resamples, o.clip.seed, o.confidence) \
+    ranking = rank_methods(matrices, ratings, texts.ids, o.resamples, o.clip.seed, o.confidence, o.resample_texts) \
         if len(matrices) > 1 else None
     ranks = {n: rank_agreement(matrices[n], ratings.ground_truth, min(o.resamples, RANK_RESAMPLES), o.clip.seed,
                                o.confidence) for n in names}

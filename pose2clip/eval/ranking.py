@@ -139,8 +139,10 @@ def _resampled_truth(per_rater: np.ndarray, drawn: np.ndarray, full: np.ndarray)
 
 
 def resampled_scores(matrices: Mapping[str, np.ndarray], ratings: Ratings, text_ids: Sequence[str] | None = None,
-                     n_resamples: int = 9999, seed: int | None = 0) -> tuple[np.ndarray, np.ndarray, str]:
-    """(K,) the methods' scores and (B, K) their scores on B shared resamples (poses, and raters when R > 1).
+                     n_resamples: int = 9999, seed: int | None = 0,
+                     resample_texts: bool = False) -> tuple[np.ndarray, np.ndarray, str]:
+    """(K,) the methods' scores and (B, K) their scores on B shared resamples (poses, and raters when R > 1;
+    and the texts too with ``resample_texts``: a resample's score weighs each text by how often it was drawn).
 
     Returns (scores, resampled, resampling label).
     """
@@ -149,7 +151,7 @@ def resampled_scores(matrices: Mapping[str, np.ndarray], ratings: Ratings, text_
     gn_full = normalize_columns(g_full, "ground truth", text_ids)
     ms = np.stack([normalize_columns(matrices[n], n, text_ids) for n in names])  # (K, P, T)
     observed = 1.0 - np.sqrt(((ms - gn_full) ** 2).sum(axis=(1, 2)) / (ms**2 + gn_full**2).sum(axis=(1, 2)))
-    n_raters, n_poses = len(ratings.raters), g_full.shape[0]
+    n_raters, (n_poses, n_texts) = len(ratings.raters), g_full.shape
     two_level = n_raters > 1
     rng = np.random.default_rng(seed)
     out = np.empty((n_resamples, len(names)))
@@ -161,18 +163,29 @@ def resampled_scores(matrices: Mapping[str, np.ndarray], ratings: Ratings, text_
             truth = _resampled_truth(ratings.per_rater, drawn, g_full)  # (n, P, T)
         else:
             truth = np.broadcast_to(gn_full, (n, *gn_full.shape))
+        text_weights = rng.multinomial(n_texts, np.full(n_texts, 1.0 / n_texts), size=n).astype(np.float64) \
+            if resample_texts else None
         for k in range(len(names)):
-            sq_diff = ((ms[k][None] - truth) ** 2).sum(axis=2)  # (n, P)
-            sq_sum = (ms[k][None] ** 2 + truth**2).sum(axis=2)
-            out[start:start + n, k] = 1.0 - np.sqrt((weights * sq_diff).sum(axis=1) / (weights * sq_sum).sum(axis=1))
-    return observed, out, "poses and raters" if two_level else "poses"
+            sq_diff, sq_sum = (ms[k][None] - truth) ** 2, ms[k][None] ** 2 + truth**2  # (n, P, T)
+            if text_weights is None:
+                num, den = (weights * sq_diff.sum(axis=2)).sum(axis=1), (weights * sq_sum.sum(axis=2)).sum(axis=1)
+            else:
+                num = np.einsum("np,npt,nt->n", weights, sq_diff, text_weights)
+                den = np.einsum("np,npt,nt->n", weights, sq_sum, text_weights)
+            out[start:start + n, k] = 1.0 - np.sqrt(num / den)
+    label = "poses and raters" if two_level else "poses"
+    return observed, out, label.replace(" and ", ", ") + " and texts" if resample_texts else label
 
 
 def rank_methods(matrices: Mapping[str, np.ndarray], ratings: Ratings, text_ids: Sequence[str] | None = None,
-                 n_resamples: int = 9999, seed: int | None = 0, confidence_level: float = 0.95) -> Ranking:
-    """Score every method on shared resamples, test every pair (Holm) and rank them, best first."""
+                 n_resamples: int = 9999, seed: int | None = 0, confidence_level: float = 0.95,
+                 resample_texts: bool = False) -> Ranking:
+    """Score every method on shared resamples, test every pair (Holm) and rank them, best first.
+
+    ``resample_texts``: draw the texts too (the conclusions then reach to other texts like these).
+    """
     names = list(matrices)
-    observed, dist, resampling = resampled_scores(matrices, ratings, text_ids, n_resamples, seed)
+    observed, dist, resampling = resampled_scores(matrices, ratings, text_ids, n_resamples, seed, resample_texts)
     scores = {n: Interval(float(observed[k]), *percentile_interval(dist[:, k], confidence_level), confidence_level,
                           n_resamples, "percentile") for k, n in enumerate(names)}
     order = [names[k] for k in np.argsort(-observed, kind="stable")]

@@ -245,7 +245,7 @@ def _ranking_lines(ranking: Mapping[str, Any] | None) -> list[str]:
              "interval at its Holm level excludes 0 too."
              + (" With few raters the two-level interval of a single score lies mostly below it: a resample's "
                 "ground truth is the mean of fewer distinct raters, noisier than the full mean; the differences, "
-                "scored on the same resamples, are what the tests use." if ranking["resampling"] != "poses" else ""),
+                "scored on the same resamples, are what the tests use." if "raters" in ranking["resampling"] else ""),
              "",
              f"| rank | method | score | {level:.0%} interval ({_cell(ranking['resampling'])}) | "
              "better than (holds after Holm) |", "|---|---|---|---|---|"]
