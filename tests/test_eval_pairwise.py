@@ -72,7 +72,7 @@ def test_a_pairwise_session_round_trips_into_a_score(tmp_path, capsys):
 
     from pose2clip.eval.evalset import write_eval_poses, write_texts
     from pose2clip.testing.generator import random_poses
-    from test_eval_rate_page import _browser, _start, _wait  # the browser helpers (pytest puts tests/ on the path)
+    from test_eval_rate_page import _browser, _start, _viewport, _wait  # pytest puts tests/ on the path
 
     seq = random_poses(5, seed=2)
     ids = [f"random/{i}" for i in range(5)]
@@ -103,6 +103,12 @@ def test_a_pairwise_session_round_trips_into_a_score(tmp_path, capsys):
             clicks.append((text_id, a[0], a[1], "a" if better_a else "b"))
             assert driver.execute_script("return state.current") == step + 1, step
         assert driver.find_element(By.ID, "finished").is_displayed()
+        driver.find_element(By.ID, "review").click()  # the last pair again, on a phone's screen
+        _viewport(driver, 360, 740)
+        sizes = driver.execute_script("const r = (id) => document.getElementById(id).getBoundingClientRect(); "
+                                      "return [document.documentElement.scrollWidth, r('pair-a').height, "
+                                      "r('pick-a').right, r('pick-b').right]")
+        assert sizes[0] <= 360 and sizes[1] >= 120 and max(sizes[2:]) <= 360  # legible views, nothing cut
         driver.find_element(By.ID, "export").click()
         exported = _wait(lambda: [f for f in downloads.glob("pairs-*.csv")])
         _wait(lambda: exported[0].read_text().count("\n") == 9)
