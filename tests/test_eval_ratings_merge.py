@@ -59,3 +59,8 @@ def test_a_bad_file_is_one_line_naming_the_row(tmp_path, capsys):
     assert main(["ratings", "merge", str(ann), str(bad), "-o", str(tmp_path / "all.csv")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"{bad}, row 2: field 'score': expected a number in [0, 1]" in err, err
+
+
+def test_no_files_is_a_usage_error(tmp_path, capsys):
+    assert main(["ratings", "merge", "-o", str(tmp_path / "all.csv")]) == 2
+    assert "expected one or more ratings CSVs" in capsys.readouterr().err

@@ -125,6 +125,8 @@ def run_from_pairwise(args: FromPairwiseArgs) -> int:
     from pose2clip.eval.evalset import load_eval_poses, load_texts
     from pose2clip.formats.atomic import write_text_atomic
 
+    if not args.pairs:
+        raise ValueError("PAIRS: expected one or more pairwise CSVs, found none")
     if Path(args.out).exists() and not args.overwrite:
         raise FileExistsError(f"-o {args.out}: exists; pass --overwrite to replace it")
     poses, texts = load_eval_poses(args.poses), load_texts(args.texts)

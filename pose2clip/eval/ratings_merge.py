@@ -71,6 +71,8 @@ def run_merge(args: MergeArgs) -> int:
     from pose2clip.formats.atomic import write_text_atomic
 
     out = Path(args.out)
+    if not args.files:
+        raise ValueError("RATINGS: expected one or more ratings CSVs to join, found none")
     if out.is_dir():
         raise ValueError(f"-o {out}: expected a file, found a folder")
     if out.exists() and not args.overwrite:
