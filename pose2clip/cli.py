@@ -20,6 +20,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pose2clip.model.cli",  # cluster, fit, import-reference
     "pose2clip.demo",  # demo
     "pose2clip.eval.rate",  # rate
+    "pose2clip.eval.ratings_merge",  # ratings merge
+    "pose2clip.eval.pairwise",  # ratings from-pairwise
     "pose2clip.eval.cli",  # eval
 )
 

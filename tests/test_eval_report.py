@@ -9,7 +9,8 @@ import pytest
 from PIL import Image
 
 from pose2clip.eval.ratings import Agreement
-from pose2clip.eval.report import CELL_IN, DPI, PAPER_SCORES, THUMB_ROW_IN, crop_thumbnails, write_report
+from pose2clip.eval.figures import CELL_IN, DPI, THUMB_ROW_IN, crop_thumbnails
+from pose2clip.eval.report import PAPER_SCORES, write_report
 from pose2clip.eval.score import compare_all, score_method
 
 P, T = 8, 4
@@ -43,7 +44,8 @@ def test_report_files_load_back(tmp_path, scored):
                                                                        "detection_rate": 0.6}}}
     files = write_report(tmp_path / "out", results, g, POSE_IDS, TEXT_IDS, TEXTS, agreement=_agreement(),
                          comparisons=comparisons, realism=realism, run={"clip_model": "ViT-B-32 random"})
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["matrices.png", "report.json", "report.md"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["forest.png", "matrices.png", "report.json",
+                                                                    "report.md", "scores.csv", "scores.tex"]
 
     data = json.loads(files.json.read_text())
     assert list(data["methods"]) == ["pose2clip", "sim_render", "my_method"]
@@ -65,7 +67,7 @@ def test_report_files_load_back(tmp_path, scored):
     md = files.markdown.read_text()
     pose2clip = results[0]
     assert (f"| pose2clip | {pose2clip.score.value:.3f} | [{pose2clip.score.low:.3f}, {pose2clip.score.high:.3f}] "
-            "| 0.48 |") in md
+            "| n/a | n/a | n/a | 0.48 |") in md  # no chance, ceiling or normalised score given
     assert "| my_method |" in md and "| — |" in md and "not measured here" in md
     assert "| t1 | bow at a right angle | n/a |" in md
     assert "Krippendorff's alpha (interval): 0.620" in md
