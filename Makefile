@@ -19,7 +19,7 @@ STAMP := $(VENV)/.installed
 # a layer of its own that sees .venv's packages behind its own (docs/eval.md, "Render realism").
 REALISM_VENV := .venv-realism
 REALISM_PY := $(REALISM_VENV)/bin/python
-SYSTEM_PACKAGES := libosmesa6 libegl1 libgl1 libglu1-mesa chromium chromium-driver
+SYSTEM_PACKAGES := libosmesa6 libegl1 libgl1 libglu1-mesa chromium chromium-driver fonts-noto-cjk
 DEMO_OUT ?= out/demo
 export PYOPENGL_PLATFORM ?= osmesa
 export MUJOCO_GL ?= osmesa
