@@ -9,3 +9,9 @@ from pose2clip.gl import prepare_gl
 # modules import mujoco, pyrender and torch in.
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 prepare_gl(default_backend="osmesa")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Start the long ``heavy`` checks first (stable order otherwise): with ``-n 2`` each then runs beside
+    the short tests on the other process, instead of both processes waiting on one at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)

@@ -22,6 +22,14 @@ def _check(*args: str, pythonpath: Path | None = None) -> subprocess.CompletedPr
                           capture_output=True, text=True, env=env, timeout=120)
 
 
+def _lock_of_this_venv(path: Path) -> Path:
+    """A lock that pins what this interpreter has now, so that each test sees only the drift it makes."""
+    path.write_text("".join(f"{name}=={version} \\\n    --hash=sha256:00\n"
+                            for name, version in sorted(locks.installed_versions().items())
+                            if name not in locks.UNLOCKED))
+    return path
+
+
 def _fake_distribution(site: Path, name: str, version: str) -> None:
     """A distribution's metadata as pip leaves it, on a path entry that comes before site-packages."""
     info = site / f"{name}-{version}.dist-info"
@@ -58,18 +66,19 @@ def test_the_pyproject_ranges_admit_the_locked_versions():
 
 
 def test_a_version_changed_by_hand_is_one_line_naming_it(tmp_path):
-    _fake_distribution(tmp_path, "numpy", "1.0.0")  # found before the venv's numpy, as a by-hand install would be
-    result = _check(str(MAIN_LOCK), pythonpath=tmp_path)
+    lock = _lock_of_this_venv(tmp_path / "lock.txt")
+    _fake_distribution(tmp_path / "site", "numpy", "1.0.0")  # found before the venv's numpy, as a by-hand install is
+    result = _check(str(lock), pythonpath=tmp_path / "site")
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()
-    assert lines == [f"lock drift: numpy 1.0.0 is installed but {MAIN_LOCK} pins numpy=={locks.read_pins(MAIN_LOCK)['numpy']}"
+    assert lines == [f"lock drift: numpy 1.0.0 is installed but {lock} pins numpy=={locks.read_pins(lock)['numpy']}"
                      f"; reinstall from the lock: make clean venv"]
 
 
 def test_a_package_outside_the_lock_and_a_missing_one_are_named(tmp_path):
     _fake_distribution(tmp_path / "site", "zz-extra", "0.1")
-    lock = tmp_path / "lock.txt"
-    lock.write_text(MAIN_LOCK.read_text() + "aa-missing==1.0 \\\n    --hash=sha256:00\n")
+    lock = _lock_of_this_venv(tmp_path / "lock.txt")
+    lock.write_text(lock.read_text() + "aa-missing==1.0 \\\n    --hash=sha256:00\n")
     result = _check(str(lock), pythonpath=tmp_path / "site")
     assert result.returncode == 1
     assert result.stderr.strip() == (f"lock drift: aa-missing is locked at 1.0 in {lock} but not installed (and 1 more)"
@@ -78,10 +87,11 @@ def test_a_package_outside_the_lock_and_a_missing_one_are_named(tmp_path):
 
 
 def test_a_later_lock_overrides_an_earlier_one_as_a_layer_does(tmp_path):
-    _fake_distribution(tmp_path, "numpy", "1.0.0")
+    base = _lock_of_this_venv(tmp_path / "base.txt")
+    _fake_distribution(tmp_path / "site", "numpy", "1.0.0")
     layer = tmp_path / "layer.txt"
     layer.write_text("numpy==1.0.0 \\\n    --hash=sha256:00\n")
-    result = _check(str(MAIN_LOCK), str(layer), pythonpath=tmp_path)
+    result = _check(str(base), str(layer), pythonpath=tmp_path / "site")
     # the layer's pin is the one that counts, so the versions agree; pip check then sees numpy 1.0 under scipy
     assert result.returncode == 1 and result.stderr.startswith("pip check: ") and "numpy" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
