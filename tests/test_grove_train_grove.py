@@ -224,6 +224,8 @@ def test_grove_train_end_to_end_with_the_loopback_llm_and_a_refusal_it_survives(
     printed = capsys.readouterr()
     assert code == 0, printed.err
     assert requests == 4  # bounded: one initial request and its correction, one regeneration of two tries
+    assert "first R_L from the LLM at step 0: accepted" in printed.err  # every event said on the console
+    assert "RDP regeneration at step" in printed.err and ": refused, in use: previous R_L; reasons: " in printed.err
     assert "R_L: from the LLM" in printed.out and "RDP on" in printed.out and "R_V: pose2clip, pose: key/arms_raised" \
         in printed.out
     events = [json.loads(line) for line in (out / "reward_events.jsonl").read_text().splitlines()]
@@ -276,6 +278,8 @@ def test_grove_train_runs_a_reward_file_without_an_llm_and_refuses_bad_flag_sets
         (["--reward", "semantic", "--pose2clip", str(fitted_pose2clip), "--instruction", "x", "--vlm-baseline", "y"],
          "for --rv render with a text target"),
         (["--reward", "vlm"], "--reward 'vlm': expected one of ('expert', 'grove', 'semantic', 'llm')"),
+        (["--reward", "semantic", "--pose2clip", "nope/ckpt", "--goal-pose", "arms_raised"],
+         "--pose2clip nope/ckpt: no such directory (a Hugging Face Hub checkpoint is asked for as hf:owner/name)"),
     ]
     for flags, message in cases:
         assert main(["train", *common, *flags, "-o", str(tmp_path / "bad")]) == 2, flags
@@ -349,3 +353,45 @@ def test_the_grove_command_picks_headless_gl_before_mujoco_loads():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["osmesa", "mujoco.osmesa"]
+
+
+def test_llm_only_without_accepted_code_stops_before_training_and_semantic_records_its_kind(fitted_pose2clip,
+                                                                                           tmp_path, capsys):
+    """Issue 23: --reward llm whose LLM never gives code is exit 2 (R_V only feeds F there); config.json's kind."""
+    from llm_server import scripted_server
+
+    from grove_rl.cli import main
+
+    common = ["--env", "humanoid15_held", "--total-steps", "128", "--num-envs", "8", "--num-steps", "16",
+              "--no-progress", "--pose2clip", str(fitted_pose2clip)]
+    with scripted_server(["I cannot write rewards."] * 2) as server:
+        code = main(["train", "--reward", "llm", "--instruction", "raise both arms", "--llm", "m", "--llm-base-url",
+                     server.base_url, "--llm-cache-dir", str(tmp_path / "cache"), "--llm-max-attempts", "1",
+                     "--goal-pose", "arms_raised", *common, "-o", str(tmp_path / "none")])
+    err = capsys.readouterr().err
+    assert code == 2 and "the LLM gave no usable reward code (llm_failed)" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "none" / "progress.csv").exists()
+    assert main(["train", "--reward", "semantic", "--goal-pose", "arms_raised", *common,
+                 "-o", str(tmp_path / "semantic")]) == 0
+    setup = json.loads((tmp_path / "semantic" / "config.json").read_text())["reward_setup"]
+    assert setup["reward"] == "semantic" and setup["llm_code"] is None
+
+
+def test_an_r_l_that_goes_wrong_in_training_is_dropped_and_the_run_ends_normally(fitted_pose2clip, tmp_path, capsys):
+    """Issue 23: 3e38 per element once the actions move (zero in the dry run): dropped for R_V alone, said, logged."""
+    from grove_rl.cli import main
+
+    code = tmp_path / "huge.py"
+    code.write_text("def compute_reward(pos, quat, lin_vel, ang_vel, qpos, qvel, action):\n"
+                    "    moving = torch.abs(action).sum(dim=1)\n"
+                    "    return torch.where(moving > 0.0, 3.0e38, 0.5)\n")
+    out = tmp_path / "run"
+    assert main(["train", "--env", "humanoid15_held", "--reward", "grove", "--instruction", "raise both arms",
+                 "--goal-pose", "arms_raised", "--pose2clip", str(fitted_pose2clip), "--reward-code", str(code),
+                 "--total-steps", "256", "--num-envs", "8", "--num-steps", "16", "--no-progress", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "R_L failed while training and was dropped, now R_V alone; reasons: " in err and "3e+38" in err
+    events = [json.loads(line) for line in (out / "reward_events.jsonl").read_text().splitlines()]
+    assert [e["event"] for e in events] == ["llm_reward_failed"] and "|r| <= 10000" in events[0]["reason"]
+    rows = list(csv.DictReader((out / "progress.csv").open()))
+    assert len(rows) == 2 and all(math.isfinite(float(r["value_loss"])) for r in rows)

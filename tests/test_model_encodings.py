@@ -2,6 +2,7 @@
 against an independent scipy reference (including rotations near 0 and pi; the rotation
 conversions themselves are tested in test_rotations.py)."""
 
+from dataclasses import replace
 from functools import reduce
 
 import numpy as np
@@ -35,7 +36,8 @@ def poses():
 
 
 @pytest.mark.parametrize("name,dim", [("smpl24_euler_height", 73), ("amp15_euler", 45),
-                                      ("smpl24_rot6d_height", 145), ("amp15_rot6d", 90)])
+                                      ("smpl24_rot6d_height", 145), ("amp15_rot6d", 90),
+                                      ("grove_calm15_euler", 45), ("grove_smpl24_euler_height", 73)])
 def test_widths(poses, name, dim):
     x = encode_poses(poses, name)
     assert x.shape == (32, dim) and x.dtype == np.float32 and ENCODINGS[name].dim == dim
@@ -144,7 +146,14 @@ def scipy_reference(poses: dict, name: str) -> np.ndarray:
     """The encoding computed independently with scipy (axis-angle -> matrices -> amp15 products ->
     ``as_euler("xyz")`` or the first two columns), float64."""
     spec = ENCODINGS[name]
-    local = local_rotations(np.asarray(poses["root_orient"], np.float64), np.asarray(poses["body_pose"], np.float64))
+    root = np.asarray(poses["root_orient"], np.float64)
+    if name.startswith("grove_"):  # the GROVE authors' data: the root as AMASS stores it, in a Z-up world
+        root = (Rotation.from_euler("x", 90, degrees=True) * Rotation.from_rotvec(root.reshape(-1, 3))).as_rotvec()
+    local = local_rotations(root, np.asarray(poses["body_pose"], np.float64))
+    if name == "grove_calm15_euler":  # their train_calm.py's calm_joints_order, by SMPL name
+        names = ("pelvis", "left_hip", "left_knee", "left_foot", "right_hip", "right_knee", "right_foot", "spine1",
+                 "head", "left_shoulder", "left_elbow", "left_hand", "right_shoulder", "right_elbow", "right_hand")
+        local = local[:, [SMPL_JOINT_NAMES.index(j) for j in names]]
     if spec.bodies == "amp15":
         local = np.stack([reduce(np.matmul, [local[:, joint_index(j)] for j in AMP15_SMPL_JOINTS[body]])
                           for body in AMP15_BODY_NAMES], axis=1)
@@ -229,3 +238,46 @@ def test_torch_path_on_cuda_matches_cpu(poses):
         assert got.device.type == "cuda"
         assert_encoding_close(got.cpu().numpy(), encode_poses(poses, name), name)
         assert encode_poses_torch(poses, name, "cuda").device.type == "cuda"
+
+
+def test_grove_encodings_are_the_authors_scipy_computation_written_out(poses):
+    """Their adjust_height.py: ``from_rotvec(pose_aa).as_euler('xyz')`` of 24 joints + the height; the root
+    in AMASS's Z-up world (the canonical body then faces -y); train_calm.py's CALM joints for 45 inputs."""
+    n = len(poses)
+    hands = np.random.default_rng(4).normal(0, 0.4, (n, 30, 3))  # SMPL-X hand pose: left hand's 15 joints first
+    poses = replace(poses, hand_pose=hands.astype(np.float32))
+    to_zup = Rotation.from_matrix([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
+    assert np.allclose(to_zup.apply([[0, 1, 0], [0, 0, 1]]), [[0, 0, 1], [0, -1, 0]])  # up -> +z, forward -> -y
+    zup = to_zup * Rotation.from_rotvec(poses.root_orient)
+    pose_aa = np.concatenate([zup.as_rotvec()[:, None], poses.body_pose, poses.hand_pose[:, :2]], axis=1)  # [:, 0:72]
+    euler = Rotation.from_rotvec(pose_aa.reshape(-1, 3)).as_euler("xyz").reshape(n, 72)
+    full = np.concatenate([euler, root_height(poses.transl)[:, None]], axis=1)
+    assert_encoding_close(encode_poses(poses, "grove_smpl24_euler_height"), full, "grove_smpl24_euler_height")
+    calm_joints = (0, 1, 4, 10, 2, 5, 11, 3, 15, 16, 18, 22, 17, 19, 23)
+    calm = np.concatenate([euler[:, 3 * j:3 * j + 3] for j in calm_joints], 1)
+    assert_encoding_close(encode_poses(poses, "grove_calm15_euler"), calm, "grove_calm15_euler")
+    # the root and the hand slots differ from the y-up encoding's, the other joints do not
+    y_up = encode_poses(poses, "smpl24_euler_height")
+    assert np.abs(y_up[:, :3] - full[:, :3]).max() > 0.5 and np.allclose(y_up[:, 3:66], full[:, 3:66], atol=1e-5)
+    assert np.allclose(y_up[:, 66:72], 0) and np.abs(full[:, 66:72]).max() > 0.5
+    no_hands = {"root_orient": poses.root_orient, "body_pose": poses.body_pose, "transl": poses.transl}
+    assert np.allclose(encode_poses(no_hands, "grove_smpl24_euler_height")[:, 66:72], 0)  # none given: identity
+    with pytest.raises(EncodingError, match="field 'hand_pose': expected shape"):
+        encode_poses({**no_hands, "hand_pose": hands[:3]}, "grove_calm15_euler")
+
+
+def test_grove_encodings_write_gimbal_lock_as_scipy_does():
+    """An elbow bent exactly 90 degrees about y is at Euler 'xyz''s gimbal lock: scipy writes (turn, 90, 0);
+    the released models saw that (the other split, (pi, 90, pi), moved pose2clip.pth's output by 0.1)."""
+    rng = np.random.default_rng(5)
+    n = 8
+    euler = rng.uniform(-np.pi, np.pi, (n, 21, 3))
+    euler[:, :, 1] = rng.choice([-1.0, 1.0], (n, 21)) * np.pi / 2
+    body = Rotation.from_euler("xyz", euler.reshape(-1, 3)).as_rotvec().reshape(n, 21, 3)
+    body[0, 18] = [0.0, np.pi / 2, 0.0]  # the eval set's exactly bent elbow
+    poses = {"root_orient": rng.normal(0, 1, (n, 3)), "body_pose": body, "root_height": np.ones(n)}
+    with pytest.warns(UserWarning, match="Gimbal lock"):
+        expected = Rotation.from_rotvec(body.reshape(-1, 3)).as_euler("xyz").reshape(n, 63)
+    got = encode_poses(poses, "grove_smpl24_euler_height")[:, 3:66]
+    assert np.abs(got - expected).max() < 1e-5 and np.allclose(got[0, 54:57], [0, np.pi / 2, 0], atol=1e-6)
+    assert np.allclose(expected[:, 2::3], 0)  # scipy's last angle at the lock

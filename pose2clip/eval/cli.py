@@ -1,13 +1,16 @@
 """`pose2clip eval`: score the paper's six methods against human ratings and write the report.
 
 POSES and TEXTS are the evaluation set (``pose2clip.eval.evalset``), RATINGS the raters' CSV
-(``pose2clip.eval.ratings``). Each selected method gives a (P, T) similarity matrix
+(``pose2clip.eval.ratings``); every input is checked before any method runs
+(``pose2clip.eval.inputs``). Each selected method gives a (P, T) similarity matrix
 (``pose2clip.eval.methods``); each is scored against the mean rating (the matrix score, its
-bootstrap 95% interval over poses, per text), Pose2CLIP is compared with each other method by
-a paired bootstrap, and ``report.md``, ``report.json`` and ``matrices.png`` are written to OUT
-(``pose2clip.eval.report``). ``--realism`` adds the render-realism probe on every render-based
-method's renders (``pose2clip.eval.realism``; needs the ``realism`` extra).
-"""
+bootstrap 95% interval over poses, per text) beside its chance level, the human ceiling and
+its normalised score (``pose2clip.eval.bounds``); every pair of methods is tested by one
+paired two-level bootstrap with Holm's correction and the methods ranked
+(``pose2clip.eval.ranking``), with their rank agreement (``pose2clip.eval.rank_agreement``);
+the report's six files are written to OUT (``pose2clip.eval.report``). ``--realism`` adds the
+render-realism probe on every render-based method's renders (``pose2clip.eval.realism``;
+needs the ``realism`` extra)."""
 
 from __future__ import annotations
 
@@ -25,7 +28,6 @@ from pose2clip.eval.methods import SIM_METHODS, VlmRmSettings, parse_method_name
 from pose2clip.render.options import ClipOptions
 from pose2clip.render.views import RenderSpec
 
-REPORT_FILES = ("report.md", "report.json", "matrices.png")
 
 
 @dataclass
@@ -51,9 +53,11 @@ class EvalOptions:
     vlm_rm_robot_goal: bool = True
     """VLM-RM's goal is the text with the robot subject (as text_prompt; VLM-RM's own goals), not as given"""
     resamples: int = 9999
-    """bootstrap resamples of the intervals and comparisons"""
+    """bootstrap resamples of the intervals and the ranking, and permutations of the chance level"""
     confidence: float = 0.95
     """confidence level of the intervals"""
+    resample_texts: bool = False
+    """the ranking's bootstrap also draws the texts (its conclusions then reach to other texts like these)"""
     threads: int | None = None
     """torch CPU threads (None: torch's default)"""
     progress: bool = True
@@ -89,7 +93,7 @@ class EvalArgs:
     ratings: Annotated[Positional[Path], arg(metavar="RATINGS")]
     """ratings: CSV rater,pose_id,text_id,score (score in [0, 1]; `pose2clip rate` writes the page that collects them)"""
     out: Annotated[Path, arg(aliases=("-o",))]
-    """report folder (report.md, report.json, matrices.png)"""
+    """report folder (report.md, report.json, matrices.png, forest.png, scores.csv, scores.tex)"""
     options: Annotated[EvalOptions, arg(name="")] = field(default_factory=EvalOptions)
 
 
@@ -97,19 +101,20 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     """Run the evaluation: load, compute every method's matrix, score, probe realism, write the report.
 
     Returns the run's summary (method -> score and interval, seconds, notes, report paths).
-    Bad inputs raise before any model is built (``PoseDataError`` naming file, row and field).
+    Bad inputs raise before any model is built (``pose2clip.eval.inputs``: ``PoseDataError``
+    naming file, row and field; OUT a file or holding an earlier report).
     """
-    from pose2clip.eval.evalset import load_eval_poses, load_texts
-    from pose2clip.eval.ratings import agreement, read_ratings
+    from pose2clip.eval.inputs import load_eval_inputs
+    from pose2clip.eval.ratings import agreement
+    from pose2clip.eval.report import REPORT_FILES
 
     o = args.options
     names = o.method_names()
-    earlier = [n for n in REPORT_FILES if (args.out / n).exists()]
-    if earlier and not o.overwrite:
-        raise FileExistsError(f"{args.out}: holds an earlier report ({', '.join(earlier)}); "
-                              "choose another output folder or pass --overwrite to replace it")
-    poses, texts = load_eval_poses(args.poses), load_texts(args.texts)
-    ratings = read_ratings(args.ratings, poses.ids, texts.ids)
+    robot = "text_prompt" in names or ("vlm_rm" in names and o.vlm_rm_robot_goal)
+    inputs = load_eval_inputs(args.poses, args.texts, args.ratings, out=args.out, overwrite=o.overwrite,
+                              report_files=REPORT_FILES, robot_rewrite=robot, clip_model=o.clip.model,
+                              extra_texts=[("--vlm-rm-baseline", o.vlm_rm_baseline)] if "vlm_rm" in names else [])
+    poses, texts, ratings = inputs.poses, inputs.texts, inputs.ratings
     probe = _realism_probe() if o.realism else None
     if o.shards is not None and not Path(o.shards).is_dir():
         raise FileNotFoundError(f"--shards {o.shards}: no such shard directory")
@@ -123,7 +128,11 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     from pose2clip.eval.methods.hq import HQRenders
     from pose2clip.eval.methods.sim import SimRenders
     from pose2clip.eval.report import write_report
-    from pose2clip.eval.score import compare_all, score_method
+    from pose2clip.eval.bounds import chance_level, human_ceiling, normalized_score
+    from pose2clip.eval.rank_agreement import DEFAULT_RESAMPLES as RANK_RESAMPLES
+    from pose2clip.eval.rank_agreement import rank_agreement
+    from pose2clip.eval.ranking import rank_methods
+    from pose2clip.eval.score import per_text_intervals, score_method
 
     if o.threads:
         torch.set_num_threads(o.threads)
@@ -155,9 +164,17 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
 
     results = [score_method(n, matrices[n], ratings.ground_truth, texts.ids, o.resamples, o.clip.seed, o.confidence)
                for n in names]
-    reference = "pose2clip" if "pose2clip" in matrices else None
-    comparisons = compare_all(matrices, ratings.ground_truth, texts.ids, reference, o.resamples, o.clip.seed,
-                              o.confidence) if len(matrices) > 1 else []
+    chance = {r.name: chance_level(matrices[r.name], ratings.ground_truth, r.score.value, r.name, texts.ids,
+                                   o.resamples, o.clip.seed, o.confidence) for r in results}
+    ceiling = human_ceiling(ratings, o.resamples, o.clip.seed, o.confidence)
+    text_intervals = {n: per_text_intervals(matrices[n], ratings.ground_truth, n, texts.ids, o.resamples, o.clip.seed,
+                                            o.confidence) for n in names}
+    normalized = {n: normalized_score(matrices[n], ratings.ground_truth, chance[n], ratings, n, texts.ids,
+                                      o.resamples, o.clip.seed, o.confidence) for n in names}
+    ranking = rank_methods(matrices, ratings, texts.ids, o.resamples, o.clip.seed, o.confidence, o.resample_texts) \
+        if len(matrices) > 1 else None
+    ranks = {n: rank_agreement(matrices[n], ratings.ground_truth, min(o.resamples, RANK_RESAMPLES), o.clip.seed,
+                               o.confidence) for n in names}
     run = {
         "methods": list(names), "clip": clip.provenance(), "pose2clip_checkpoint": o.pose2clip,
         "render": asdict(o.render), "shards": None if o.shards is None else str(o.shards),
@@ -167,13 +184,18 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
         "seconds_note": "a render shared by several methods (and its CLIP encoding) is timed on the first that uses it",
     }
     files = write_report(args.out, results, ratings.ground_truth, poses.ids, texts.ids, texts.texts,
-                         thumbnails=thumbnails, agreement=agreement(ratings), comparisons=comparisons,
-                         realism=realism, run=run)
+                         thumbnails=thumbnails, agreement=agreement(ratings), realism=realism, run=run,
+                         chance=chance, ceiling=ceiling, normalized=normalized, ranking=ranking, rank_agreement=ranks,
+                         per_text_interval=text_intervals)
     summary = {
         "scores": {r.name: {"score": round(r.score.value, 4), "low": round(r.score.low, 4),
-                            "high": round(r.score.high, 4)} for r in results},
+                            "high": round(r.score.high, 4), "chance": round(chance[r.name].mean, 4),
+                            "normalized": None if normalized[r.name] is None else round(normalized[r.name].value, 4)}
+                   for r in results},
+        "ceiling": None if ceiling is None else round(ceiling.value, 4),
         "seconds": run["seconds"], "notes": notes,
-        "report": [str(files.markdown), str(files.json), str(files.png)],
+        "report": [str(files.markdown), str(files.json), str(files.png), str(files.csv), str(files.tex),
+                   str(files.forest)],
     }
     return summary
 
@@ -230,7 +252,11 @@ def _run_realism(probe, names, parts, poses) -> dict[str, Any]:
 def _run(args: EvalArgs) -> int:
     summary = run_eval(args)
     for name, s in summary["scores"].items():
-        print(f"{name:14s} {s['score']:.3f}  [{s['low']:.3f}, {s['high']:.3f}]  ({summary['seconds'][name]:.1f} s)")
+        normalized = "n/a" if s["normalized"] is None else f"{s['normalized']:.3f}"
+        print(f"{name:14s} {s['score']:.3f}  [{s['low']:.3f}, {s['high']:.3f}]  chance {s['chance']:.3f}  "
+              f"normalised {normalized}  ({summary['seconds'][name]:.1f} s)")
+    if summary["ceiling"] is not None:
+        print(f"human ceiling  {summary['ceiling']:.3f}")
     for note in summary["notes"]:
         print(f"note: {note}", file=sys.stderr)
     print("wrote " + ", ".join(summary["report"]))

@@ -51,6 +51,19 @@ SMPL rest pose).
     vector; :func:`encode_rotations` turns such rotation matrices (torch) into the encoding, and
     :mod:`grove_rl.body_map` does it for grove_rl's humanoid15 (both directions).
 
+``grove_calm15_euler`` (45-D) and ``grove_smpl24_euler_height`` (73-D): the GROVE authors' released models
+    The inputs the authors' released models were trained with (docs/model.md, "The authors'
+    released models", has the evidence and how sure it is): scipy ``as_euler("xyz")`` of SMPL
+    local rotations with the root rotation in a Z-up world as AMASS stores it
+    (``Rx(+90 deg) @ root``, :data:`Y_UP_TO_Z_UP`: the canonical body, facing +z in y-up, then
+    faces -y, its up +z). ``grove_smpl24_euler_height``: the 24 SMPL joints in SMPL order, then
+    the root height (as ``smpl24_euler_height``'s). ``grove_calm15_euler``: the 15 joints
+    :data:`CALM15_SMPL_JOINTS` in that order (the CALM humanoid's bodies; foot and hand joints,
+    not ankle and wrist; spine1 alone for the torso). Joints 22/23 are the first two joints of
+    ``hand_pose`` when the poses have one (the authors took ``pose[:, 0:72]`` of SMPL-H/SMPL-X
+    poses: the left hand's first two finger joints), else identity. At gimbal lock the Euler
+    angles are scipy's (:func:`scipy_gimbal_lock`).
+
 Everything is computed in torch, batched, on any device with float64 (the rotation
 conversions are :mod:`pose2clip.rotations`'):
 :func:`encode_poses_torch` (canonical poses as numpy arrays or torch tensors -> a float32
@@ -111,6 +124,13 @@ AMP15_SMPL_JOINTS: dict[str, tuple[str, ...]] = {
     "left_foot": ("left_ankle", "left_foot"),
 }
 
+#: The SMPL joints of the GROVE authors' 45-input model, in its input order (pelvis, left hip, knee, foot, right
+#: hip, knee, foot, spine1, head, left shoulder, elbow, hand, right shoulder, elbow, hand).
+CALM15_SMPL_JOINTS: tuple[int, ...] = (0, 1, 4, 10, 2, 5, 11, 3, 15, 16, 18, 22, 17, 19, 23)
+
+#: Canonical y-up world -> the Z-up world AMASS stores (the inverse of the AMASS reader's ``Rx(-90 deg)``).
+Y_UP_TO_Z_UP: tuple[tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
+
 #: Pose fields a mapping may hold as numpy arrays or torch tensors (any device).
 PoseMapping = Mapping[str, Any]
 
@@ -130,10 +150,14 @@ class PoseEncoding:
     rotation: str  # "euler" or "rot6d"
     uses_height: bool
     description: str
+    joints: tuple[int, ...] | None = None  # the SMPL joints written, in order (None: all of ``bodies``)
+    root_frame: str = "canonical"  # the root rotation's world: "canonical" (y-up) or "zup" (AMASS's Z-up)
+    scipy_lock: bool = False  # at gimbal lock, write Euler angles as scipy does (:func:`scipy_gimbal_lock`)
+    hand_slots: bool = False  # SMPL joints 22/23 from the first two hand-pose joints (:func:`hand_slot_rotvecs`)
 
     @property
     def num_rotations(self) -> int:
-        """Rotations per pose: 24 or 15."""
+        """Rotations per pose the encoding is computed from: 24 (SMPL joints) or 15 (humanoid bodies)."""
         return 24 if self.bodies == "smpl24" else len(AMP15_BODY_NAMES)
 
 
@@ -145,6 +169,12 @@ ENCODINGS: dict[str, PoseEncoding] = {
         PoseEncoding("smpl24_rot6d_height", 145, "smpl24", "rot6d", True, "24 SMPL joints x 6-D rotation + root height"),
         PoseEncoding("amp15_euler", 45, "amp15", "euler", False, "15 humanoid bodies x Euler 'xyz'"),
         PoseEncoding("amp15_rot6d", 90, "amp15", "rot6d", False, "15 humanoid bodies x 6-D rotation"),
+        PoseEncoding("grove_calm15_euler", 45, "smpl24", "euler", False,
+                     "GROVE release: 15 SMPL joints (CALM order) x Euler 'xyz', root in AMASS's Z-up world",
+                     CALM15_SMPL_JOINTS, "zup", True, True),
+        PoseEncoding("grove_smpl24_euler_height", 73, "smpl24", "euler", True,
+                     "GROVE release: 24 SMPL joints x Euler 'xyz' + root height, root in AMASS's Z-up world",
+                     None, "zup", True, True),
     )
 }
 
@@ -217,6 +247,27 @@ def unwrap_near_minus_pi(angles: "torch.Tensor") -> "torch.Tensor":
     return torch.where(angles < -math.pi + EULER_WRAP_TOL, angles + 2 * math.pi, angles)
 
 
+#: scipy's gimbal lock: the middle Euler angle within this many radians of +-pi/2 (measured on scipy 1.17).
+SCIPY_LOCK_TOL = 1e-7
+
+
+def scipy_gimbal_lock(rotations: "torch.Tensor", angles: "torch.Tensor") -> "torch.Tensor":
+    """Euler ``"xyz"`` angles (..., 3) of ``rotations`` (..., 3, 3) with scipy's choice at gimbal lock.
+
+    Where the middle angle is within :data:`SCIPY_LOCK_TOL` of +-pi/2 only the outer angles'
+    difference (or sum) is defined; scipy's ``as_euler`` then sets the last angle to 0 and
+    gives the whole turn to the first, ``atan2(-R[1, 2], R[1, 1])``. Elsewhere ``angles`` as given.
+    Used by the ``grove_*`` encodings, whose models saw scipy's values (an exactly bent 90-degree
+    elbow is at the lock: the two ways of writing it moved a released model's output by 0.1).
+    """
+    import torch
+
+    lock = (math.pi / 2 - angles[..., 1].abs()) <= SCIPY_LOCK_TOL
+    first = torch.atan2(-rotations[..., 1, 2], rotations[..., 1, 1])
+    locked = torch.stack([first, angles[..., 1], torch.zeros_like(first)], -1)
+    return torch.where(lock[..., None], locked, angles)
+
+
 def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "torch.Tensor | None" = None) -> "torch.Tensor":
     """The encoding from local rotation matrices in torch (any device, batched; for simulators).
 
@@ -237,10 +288,17 @@ def encode_rotations(rotations: "torch.Tensor", encoding: str, root_height: "tor
     joints = spec.num_rotations
     if rotations.ndim != 4 or rotations.shape[1:] != (joints, 3, 3):
         raise EncodingError(f"rotations: expected shape (N, {joints}, 3, 3) for {encoding!r}, found {tuple(rotations.shape)}")
+    if spec.root_frame == "zup":
+        to_zup = torch.tensor(Y_UP_TO_Z_UP, dtype=rotations.dtype, device=rotations.device)
+        rotations = torch.cat([to_zup @ rotations[:, :1], rotations[:, 1:]], dim=1)
+    if spec.joints is not None:
+        rotations = rotations[:, list(spec.joints)]
     if spec.rotation == "rot6d":
         values = matrix_to_rot6d(rotations)
     else:
         values = matrix_to_euler(rotations, "xyz")
+        if spec.scipy_lock:
+            values = scipy_gimbal_lock(rotations, values)
         if spec.bodies == "amp15":
             values = unwrap_near_minus_pi(values)
     columns = [values.reshape(len(rotations), -1)]
@@ -307,6 +365,24 @@ def _height(poses: PoseMapping, n: int, device: "torch.device") -> "torch.Tensor
     return height
 
 
+def hand_slot_rotvecs(poses: PoseSequence | PoseMapping, n: int, device: "torch.device") -> "torch.Tensor | None":
+    """(N, 2, 3) float64: the first two ``hand_pose`` joints, what the GROVE authors' data held as SMPL joints 22/23.
+
+    None when the poses carry no ``hand_pose`` (a PoseSequence without hands, a mapping without the key).
+    """
+    hands = poses.hand_pose if isinstance(poses, PoseSequence) else poses.get("hand_pose")
+    if hands is None:
+        return None
+    hands = _field({"hand_pose": hands}, "hand_pose", device)
+    if n == 1 and hands.ndim == 2 and hands.shape[0] != 1:  # one pose's (J, 3)
+        hands = hands[None]
+    per_pose = hands[0].numel() if len(hands) else 0
+    if hands.ndim < 2 or hands.shape[0] != n or per_pose % 3 or per_pose < 6:
+        raise EncodingError(f"poses: field 'hand_pose': expected shape ({n}, J, 3) with J >= 2, "
+                            f"found {tuple(hands.shape)}")
+    return hands.reshape(n, -1, 3)[:, :2]
+
+
 def _local_rotations(root: "torch.Tensor", body: "torch.Tensor", bodies: str) -> "torch.Tensor":
     """SMPL local rotations (N, 24, 3, 3), composed into the 15 humanoid bodies' for ``bodies="amp15"``."""
     local = smpl_local_rotations(root, body)
@@ -351,7 +427,11 @@ def encode_poses_torch(poses: PoseSequence | PoseMapping, encoding: str,
         raise EncodingError(
             f"poses: field 'root_height': encoding {encoding!r} needs 'root_height' or 'transl', found neither"
         )
-    return encode_rotations(_local_rotations(root, body, spec.bodies), encoding, height).to(torch.float32)
+    local = _local_rotations(root, body, spec.bodies)
+    hands = hand_slot_rotvecs(poses, len(root), root.device) if spec.hand_slots else None
+    if hands is not None:
+        local = torch.cat([local[:, :22], axis_angle_to_matrix(hands)], dim=1)
+    return encode_rotations(local, encoding, height).to(torch.float32)
 
 
 def encode_poses(poses: PoseSequence | PoseMapping, encoding: str) -> np.ndarray:

@@ -1,9 +1,9 @@
 """Joint-name maps: which joint of a mocap skeleton drives each SMPL body joint.
 
-A map is a TOML file with ``name``, ``description``, ``format`` ("asf" or "bvh") and a
+A map is a TOML file with ``name``, ``description``, ``format`` ("asf", "bvh" or "poselib") and a
 ``[joints]`` table ``smpl_joint = "source joint"`` over SMPL's 22 body joints (``pelvis`` is
 required; an omitted joint keeps its rest rotation relative to its parent). The maps shipped
-here are found by name (``cmu_asf``, ``cmu_bvh``, ``mixamo``); a user's own map is passed as a
+here are found by name (``cmu_asf``, ``cmu_bvh``, ``mixamo``, ``amp_humanoid``); a user's own map is passed as a
 path. See docs/mocap.md.
 """
 
@@ -19,7 +19,7 @@ from pose2clip.skeleton import NUM_BODY_JOINTS, SMPL_JOINT_NAMES
 
 MAP_DIR = Path(__file__).parent
 BODY_JOINTS: tuple[str, ...] = SMPL_JOINT_NAMES[: NUM_BODY_JOINTS + 1]
-FORMATS = ("asf", "bvh")
+FORMATS = ("asf", "bvh", "poselib")
 
 
 @dataclass(frozen=True)
@@ -74,3 +74,12 @@ def load_joint_map(name_or_path: str | os.PathLike) -> JointMap:
         raise PoseDataError(str(path), "joints", "each source joint used once", f"{repeated} used twice")
     ordered = {j: joints[j] for j in BODY_JOINTS if j in joints}
     return JointMap(str(data.get("name", path.stem)), fmt, ordered, str(path), str(data.get("description", "")))
+
+
+def check_map_format(joint_map: JointMap, fmt: str) -> None:
+    """PoseDataError unless the map was written for this format (a map for ASF bones is no BVH map)."""
+    if joint_map.format != fmt:
+        raise PoseDataError(
+            joint_map.path, "format", f"{fmt!r} (a map for {fmt.upper()} files)",
+            f"{joint_map.format!r}: map {joint_map.name!r} is for {joint_map.format.upper()} files",
+        )
