@@ -74,12 +74,12 @@ demo: venv
 	$(VENV)/bin/pose2clip demo -o $(DEMO_OUT)
 
 test: check-lock
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --durations=25
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal --durations=25
 	$(REALISM_PY) -m pytest -q tests/test_eval_realism.py tests/test_eval_cli.py -k realism  # the probe, with MediaPipe
 
 test-fast: venv  # the inner loop: the suite without the `heavy` end-to-end checks
 	$(PY) tools/locks.py check $(LOCK)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not heavy"
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "not heavy"
 
 clean:
 	rm -rf $(VENV) $(REALISM_VENV) $(LOCK_VENV) out
