@@ -180,3 +180,21 @@ def test_render_clip_reward_matches_its_renders_and_vlm_rm_projection(tiny_clip)
     with pytest.raises(ValueError, match="goal poses are for"):
         RenderClipReward.from_goal_pose("ant", goal, encoder)
     env.close()
+
+
+@pytest.mark.parametrize("encoding", ["smpl24_euler_height", "smpl24_rot6d_height"])
+def test_a_checkpoint_on_smpl24_poses_drives_r_v(encoding):
+    """Issue 23: a checkpoint of the SMPL encodings (`make demo` trains smpl24_euler_height) drives R_V through the
+    body map: the goal pose shown by the humanoid scores 1, other states less; an instruction target is a cosine."""
+    model = small_model(encoding=encoding)
+    goal = load_goal_pose("arms_raised")
+    reward = Pose2ClipReward.from_goal_pose(model, goal)
+    env = make_vector_env("humanoid15", 3)
+    env.reset(seed=0)
+    env.set_state(0, canonical_to_qpos(goal).qpos[0])
+    values = reward(env.body_state(), torch.zeros(3, 26))
+    assert values.shape == (3,) and values[0] == pytest.approx(1.0, abs=1e-5) and (values[1:] < values[0] - 1e-4).all()
+    text_reward = Pose2ClipReward(model, torch.ones(32))
+    cosines = text_reward(env.body_state(), torch.zeros(3, 26))
+    assert torch.isfinite(cosines).all() and (cosines.abs() <= 1 + 1e-6).all() and cosines.std() > 0
+    env.close()
