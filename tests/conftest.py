@@ -11,7 +11,12 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 prepare_gl(default_backend="osmesa")
 
 
+#: The suite's longest test (the learning demo: half the suite's CPU time). Under ``-n 2 --dist worksteal``
+#: the first process starts with it while the second works through the rest and steals the first's queue.
+LONGEST_TEST = "test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms"
+
+
 def pytest_collection_modifyitems(config, items):
-    """Start the long ``heavy`` checks first (stable order otherwise): with ``-n 2`` each then runs beside
-    the short tests on the other process, instead of both processes waiting on one at the end."""
-    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)
+    """Start the longest test, then the other ``heavy`` checks (stable order otherwise), so that with ``-n 2``
+    they run beside the short tests on the other process instead of both processes waiting on one at the end."""
+    items.sort(key=lambda item: (item.name != LONGEST_TEST, item.get_closest_marker("heavy") is None))
