@@ -30,11 +30,11 @@ from scipy.spatial.transform import Rotation
 
 from pose2clip.formats.canonical import PoseSequence
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.joint_maps import JointMap, check_map_format, load_joint_map
+from pose2clip.sources.joint_maps import JointMap
 from pose2clip.sources.mocap_text import read_mocap_text
 from pose2clip.sources.orientation import orient
 from pose2clip.sources.retarget import SkeletonMotion, resolve_joints, retarget_sequence
-from pose2clip.sources.rig_recognition import find_joint_map
+from pose2clip.sources.rig_recognition import select_joint_map
 
 INCH = 0.0254  # metres
 CMU_FPS = 120.0  # the CMU database's capture rate; AMC files carry no frame rate
@@ -509,12 +509,7 @@ def load_amc(
     notes = [f"{skeleton_path.name}: {n}" for n in notes]
     motion = read_amc(path, asf, notes)
     posed = replace(asf_forward_kinematics(asf, motion, fps), file=str(path)).every(step)
-    if joint_map is None:
-        jmap, found = find_joint_map(posed, "asf")
-    else:
-        jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
-        found = {"joint_map_from": f"given: {jmap.name!r} ({jmap.path})"}
-    check_map_format(jmap, "asf")
+    jmap, found = select_joint_map(posed, joint_map, "asf")
     posed, report = orient(posed, resolve_joints(posed, jmap), up, 1.0)
     unit = f"ASF length multiplier {asf.length_unit:g} ({asf.metres_per_unit:.5f} m per unit)"
     report = found | report | {"unit": unit, "notes": notes}

@@ -25,11 +25,11 @@ from scipy.spatial.transform import Rotation
 
 from pose2clip.formats.canonical import PoseSequence
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.joint_maps import JointMap, check_map_format, load_joint_map
+from pose2clip.sources.joint_maps import JointMap
 from pose2clip.sources.mocap_text import read_mocap_text
 from pose2clip.sources.orientation import orient
 from pose2clip.sources.retarget import SkeletonMotion, resolve_joints, retarget_sequence
-from pose2clip.sources.rig_recognition import find_joint_map
+from pose2clip.sources.rig_recognition import find_joint_map, select_joint_map
 
 CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 CHANNEL_NAMES = {c.lower(): c for c in CHANNELS}  # channel names are read in any case
@@ -312,12 +312,7 @@ def load_bvh(
     motion = bvh_forward_kinematics(bvh)
     frame = np.arange(len(motion))[::step]
     motion = motion.every(step)
-    if joint_map is None:
-        jmap, found = find_joint_map(motion)
-    else:
-        jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
-        found = {"joint_map_from": f"given: {jmap.name!r} ({jmap.path})"}
-    check_map_format(jmap, "bvh")
+    jmap, found = select_joint_map(motion, joint_map, "bvh")
     motion, report = orient(motion, resolve_joints(motion, jmap), up, length_scale)
     report = found | report | {"notes": list(bvh.notes)}
     sequence = path.name.removesuffix(".gz").removesuffix(".bvh")

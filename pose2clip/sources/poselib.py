@@ -37,10 +37,10 @@ from scipy.spatial.transform import Rotation
 
 from pose2clip.formats.canonical import PoseSequence
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.joint_maps import JointMap, check_map_format, load_joint_map
+from pose2clip.sources.joint_maps import JointMap
 from pose2clip.sources.orientation import orient
 from pose2clip.sources.retarget import SkeletonMotion, resolve_joints, retarget_sequence
-from pose2clip.sources.rig_recognition import find_joint_map
+from pose2clip.sources.rig_recognition import select_joint_map
 
 EXPECTED = "a poselib SkeletonMotion .npy file (np.save of its OrderedDict)"
 ALLOWED_GLOBALS = {
@@ -166,12 +166,7 @@ def load_poselib(
     motion = poselib_forward_kinematics(path)
     frame = np.arange(len(motion))[::step]
     motion = motion.every(step)
-    if joint_map is None:
-        jmap, found = find_joint_map(motion, "poselib")
-    else:
-        jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
-        found = {"joint_map_from": f"given: {jmap.name!r} ({jmap.path})"}
-    check_map_format(jmap, "poselib")
+    jmap, found = select_joint_map(motion, joint_map, "poselib")
     motion, report = orient(motion, resolve_joints(motion, jmap), up, 1.0)
     report = found | report | {"notes": []}
     sequence = path.name.removesuffix(".npy")

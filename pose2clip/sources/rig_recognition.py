@@ -28,13 +28,14 @@ name tables of the common conventions (``ROLE_WORDS``) and how far they agree is
 
 from __future__ import annotations
 
+import os
 import re
 
 import numpy as np
 
 from pose2clip.formats.errors import PoseDataError
-from pose2clip.sources.joint_maps import JointMap, available_maps, load_joint_map
-from pose2clip.sources.retarget import missing_joints, resolve_joints
+from pose2clip.sources.joint_maps import JointMap, available_maps, check_map_format, load_joint_map
+from pose2clip.sources.retarget import SkeletonMotion, missing_joints, resolve_joints
 
 # SMPL's shares of chain length (measured on the neutral body's rest joints).
 LEG = {"left_knee": 0.41, "left_ankle": 0.85, "left_foot": 1.0}
@@ -361,3 +362,16 @@ def name_check(joints: dict[str, str]) -> dict:
         else:
             agree += 1
     return {"agree": agree, "silent": silent, "disagree": disagree}
+
+
+def select_joint_map(motion: SkeletonMotion, joint_map: str | os.PathLike | JointMap | None,
+                     fmt: str) -> tuple[JointMap, dict]:
+    """The map a loader uses and how it was chosen: the given one (a name, file or ``JointMap``), else
+    :func:`find_joint_map`'s; a map made for another format than ``fmt`` is refused."""
+    if joint_map is None:
+        jmap, found = find_joint_map(motion, fmt)
+    else:
+        jmap = joint_map if isinstance(joint_map, JointMap) else load_joint_map(joint_map)
+        found = {"joint_map_from": f"given: {jmap.name!r} ({jmap.path})"}
+    check_map_format(jmap, fmt)
+    return jmap, found
