@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+import mocap_rigs as rigs
 from pose2clip.sources.bvh import bvh_forward_kinematics, choose_joint_map, load_bvh, parse_bvh, read_bvh
 from pose2clip.formats.errors import PoseDataError
 from pose2clip.sources.joint_maps import load_joint_map
@@ -15,19 +16,7 @@ from pose2clip.sources.registry import get_loader
 
 # A Mixamo-named skeleton in centimetres, y-up, facing +z, its left at +x, arms straight out
 # (SMPL's rest pose has them lower: the retargeting must correct for that).
-SKELETON = [  # name, parent, offset
-    ("Hips", None, (0, 0, 0)),
-    ("LeftUpLeg", "Hips", (9, -7, 0)), ("LeftLeg", "LeftUpLeg", (0, -42, 0)),
-    ("LeftFoot", "LeftLeg", (0, -40, 0)), ("LeftToeBase", "LeftFoot", (0, -6, 12)),
-    ("RightUpLeg", "Hips", (-9, -7, 0)), ("RightLeg", "RightUpLeg", (0, -42, 0)),
-    ("RightFoot", "RightLeg", (0, -40, 0)), ("RightToeBase", "RightFoot", (0, -6, 12)),
-    ("Spine", "Hips", (0, 10, 0)), ("Spine1", "Spine", (0, 12, 0)), ("Spine2", "Spine1", (0, 12, 0)),
-    ("Neck", "Spine2", (0, 15, 0)), ("Head", "Neck", (0, 10, 0)),
-    ("LeftShoulder", "Spine2", (4, 10, 0)), ("LeftArm", "LeftShoulder", (12, 0, 0)),
-    ("LeftForeArm", "LeftArm", (26, 0, 0)), ("LeftHand", "LeftForeArm", (25, 0, 0)),
-    ("RightShoulder", "Spine2", (-4, 10, 0)), ("RightArm", "RightShoulder", (-12, 0, 0)),
-    ("RightForeArm", "RightArm", (-26, 0, 0)), ("RightHand", "RightForeArm", (-25, 0, 0)),
-]
+SKELETON = rigs.SKELETON  # name, parent, offset (cm)
 ROOT_CHANNELS = "Xposition Yposition Zposition Zrotation Xrotation Yrotation"
 JOINT_CHANNELS = "Zrotation Xrotation Yrotation"
 
