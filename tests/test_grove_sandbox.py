@@ -28,6 +28,9 @@ from grove_rl.rewards.expert import arms_raised, bow
 SIGNATURE = f"def compute_reward({', '.join(PARAMETERS)}):"
 #: Small budgets keep the refusals of endless and huge programs quick.
 LIMITS = DryRunLimits(seconds=1.0, memory_bytes=512 << 20)
+#: The same memory budget with time to spare: a refusal for memory must not turn into one for time when a loaded
+#: machine takes more than a second to fill half a GiB (seen in CI at 2 busy cores).
+ROOMY_LIMITS = DryRunLimits(seconds=30.0, memory_bytes=LIMITS.memory_bytes)
 
 # ---------------------------------------------------------------- realistic rewards, written the paper's way
 
@@ -329,8 +332,9 @@ DRY_RUN_REFUSALS = {
 def test_the_dry_run_refuses_with_one_reason(name, sample, constants):
     code, reason = DRY_RUN_REFUSALS[name]
     check_code(code)  # these pass the static check: only running them shows what they do
+    limits = LIMITS if "did not finish" in reason else ROOMY_LIMITS
     with pytest.raises(SandboxError) as refusal:
-        compile_reward(code, constants, sample, limits=LIMITS)
+        compile_reward(code, constants, sample, limits=limits)
     assert reason in refusal.value.reason, refusal.value.reason
 
 
