@@ -41,9 +41,9 @@ from smoke_clip import tiny_clip_config  # noqa: E402  (the --smoke run's CLIP)
 
 from grove_rl.ppo.config import PPOConfig  # noqa: E402
 from grove_rl.ppo.train import train  # noqa: E402
-from grove_rl.reward_setup import sandbox_compiler  # noqa: E402
 from grove_rl.rewards.grove import GroveReward, LLMReward  # noqa: E402
 from grove_rl.rewards.semantic import Pose2ClipReward, RenderClipReward, load_goal_pose  # noqa: E402
+from grove_rl.runs.reward_setup import sandbox_compiler  # noqa: E402
 from pose2clip.model.config import Pose2CLIPConfig  # noqa: E402
 from pose2clip.model.network import Pose2CLIP  # noqa: E402
 

@@ -1,7 +1,7 @@
 """Learning demo: Pose2CLIP (fitted on synthetic-teacher shards) teaches the held humanoid to raise both arms.
 
 One run: writes the shards, fits a small Pose2CLIP, trains PPO on ``humanoid15_held`` with R_V
-towards the key pose ``arms_raised`` (``grove_rl.goal_pose_demo``), then prints the errors to the
+towards the key pose ``arms_raised`` (``grove_rl.demos.goal_pose``), then prints the errors to the
 goal of the untrained and the trained policy, the times (wall and CPU) of each stage and the
 machine. The figures recorded in docs/grove_rl.md ("Learning demo") come from this script.
 
@@ -20,7 +20,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_envs import machine  # noqa: E402  (one machine line for every grove benchmark)
 
-from grove_rl.goal_pose_demo import GoalPoseDemo, run_goal_pose_demo  # noqa: E402
+from grove_rl.demos.goal_pose import GoalPoseDemo, run_goal_pose_demo  # noqa: E402
 
 
 def main() -> None:

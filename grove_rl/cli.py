@@ -7,7 +7,7 @@
     grove play RUN_DIR -o out.mp4
     grove envs
 
-``grove train``'s flags are ``PPOConfig``'s fields and ``RewardArgs``'s (``grove_rl.reward_options``:
+``grove train``'s flags are ``PPOConfig``'s fields and ``RewardArgs``'s (``grove_rl.rewards.options``:
 the GROVE reward, the LLM, the RDP, the ablations); flags, ``--config FILE``, ``--debug`` and
 the exit codes are those of ``pose2clip`` (see :mod:`pose2clip.cli_app`).
 """
@@ -29,7 +29,7 @@ from pose2clip.gl import prepare_gl
 prepare_gl(default_backend="osmesa")
 
 from grove_rl.ppo.config import PPOConfig  # noqa: E402
-from grove_rl.reward_options import RewardArgs  # noqa: E402
+from grove_rl.rewards.options import RewardArgs  # noqa: E402
 from pose2clip.cli_app import Command, run_app  # noqa: E402
 
 DESCRIPTION = "GROVE rewards and PPO in MuJoCo."
@@ -82,7 +82,7 @@ def run_train(args: TrainArgs) -> int:
 
     from grove_rl.ppo import train
     from grove_rl.ppo.train import check_run_dir
-    from grove_rl.reward_setup import build_reward
+    from grove_rl.runs.reward_setup import build_reward
 
     torch.set_num_threads(args.threads)
     check_run_dir(args.out, args.overwrite)  # before any LLM request
@@ -99,7 +99,7 @@ def run_play(args: PlayArgs) -> int:
     """Play a saved policy to a video and print what happened."""
     import torch
 
-    from grove_rl.video import play
+    from grove_rl.rollouts.video import play
 
     torch.set_num_threads(args.threads)
     result = play(args.run_dir, args.out, max_steps=args.max_steps, width=args.width, height=args.height,
@@ -112,8 +112,8 @@ def run_play(args: PlayArgs) -> int:
 
 def run_envs(args: EnvsArgs) -> int:
     """Print every embodiment's description."""
-    from grove_rl.describe import describe_embodiment
     from grove_rl.envs.embodiments import EMBODIMENTS
+    from grove_rl.rewards.describe import describe_embodiment
 
     print("\n\n".join(describe_embodiment(name) for name in EMBODIMENTS))
     return 0

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from grove_rl.metrics import normalise_returns, plot_training_curve, reward_distance
+from grove_rl.ppo.metrics import normalise_returns, plot_training_curve, reward_distance
 
 
 def test_reward_distance_is_zero_for_expert_from_the_start_and_one_for_never():

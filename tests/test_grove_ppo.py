@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from grove_rl.metrics import reward_distance
 from grove_rl.ppo import ActorCritic, PPOConfig, train
 from grove_rl.ppo.checkpoint import load_policy, save_policy
+from grove_rl.ppo.metrics import reward_distance
 from grove_rl.ppo.normalizer import RunningNormalizer
 from grove_rl.ppo.train import _gae
 

@@ -9,9 +9,9 @@ from llm_server import Reply, scripted_server
 from grove_rl.factory import make_vector_env
 from grove_rl.llm.client import LLMConfig, RewardWriter
 from grove_rl.llm.sandbox import SandboxError
-from grove_rl.rdp import DropRule, RDPOptions, RewardDesignLoop
-from grove_rl.reward_setup import sandbox_compiler
+from grove_rl.rewards.design_loop import DropRule, RDPOptions, RewardDesignLoop
 from grove_rl.rewards.grove import GroveReward, LLMReward
+from grove_rl.runs.reward_setup import sandbox_compiler
 
 torch.set_num_threads(1)
 
@@ -143,7 +143,7 @@ def test_the_cool_down_counts_environment_steps():
 
 
 def test_the_loop_counts_global_steps_and_every_attempts_reason_is_kept():
-    from grove_rl.rdp import request_reward
+    from grove_rl.rewards.design_loop import request_reward
 
     semantic = ScriptedF(falling(0.0, 40, by=0.001))
     reward = GroveReward(semantic)

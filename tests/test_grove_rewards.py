@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from grove_rl.factory import make_vector_env
 from grove_rl.envs.body_state import BodyState, quat_axis, quat_to_matrix, rotate_to_local
+from grove_rl.factory import make_vector_env
 from grove_rl.rewards import EXPERT_TASKS, get_task
 from grove_rl.rewards.expert import bow, jump_up, keep_upright, run_forward, torso_pitch, walk_sideways
 

@@ -16,11 +16,11 @@ from grove_rl.body_map import canonical_to_qpos, hinges
 from grove_rl.factory import make_vector_env
 from grove_rl.ppo.config import PPOConfig
 from grove_rl.ppo.train import train
-from grove_rl.reward_options import GroveOptions
 from grove_rl.rewards.expert import arms_raised, crown_height
 from grove_rl.rewards.grove import TERM_NAMES, GroveReward, LLMReward
+from grove_rl.rewards.options import GroveOptions
 from grove_rl.rewards.semantic import Pose2ClipReward, load_goal_pose
-from grove_rl.rollout_poses import RolloutPoseRecorder
+from grove_rl.rollouts.poses import RolloutPoseRecorder
 from pose2clip.formats.posefile import load_pose_file
 from pose2clip.model.config import Pose2CLIPConfig
 from pose2clip.model.encodings import encode_poses_torch
@@ -291,7 +291,7 @@ def test_grove_train_runs_a_reward_file_without_an_llm_and_refuses_bad_flag_sets
 def test_humanoid_motions_hold_the_bodies_they_draw_still_at_rest():
     """The demo's humanoid motions: ``still`` is the share of bodies held at the rest pose for a whole motion."""
     from grove_rl.body_map import hinge_angles_to_poses
-    from grove_rl.goal_pose_demo import humanoid_motions
+    from grove_rl.demos.goal_pose import humanoid_motions
 
     rest = hinge_angles_to_poses(np.zeros((1, len(hinges()))))
     held = humanoid_motions(3, frames=4, still=1.0)
@@ -316,7 +316,7 @@ def test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms(tmp_path):
     44% of the last steps (94% of the last update's sampled steps). The full demo (800k steps, 20
     epochs) halves the hinge error (0.20x with seed 0); this checks that the short run is on its way.
     """
-    from grove_rl.goal_pose_demo import GoalPoseDemo, run_goal_pose_demo
+    from grove_rl.demos.goal_pose import GoalPoseDemo, run_goal_pose_demo
 
     summary = run_goal_pose_demo(tmp_path, GoalPoseDemo(fit_epochs=10, total_steps=300_000))
     before, after = summary["untrained"], summary["trained"]

@@ -8,15 +8,15 @@ previous code as the assistant's answer and the feedback as a new user turn aski
 corrected version.
 
 The facts come from their owners: the frames and state tensors from
-``grove_rl.describe.describe_embodiment``, the argument shapes, signature and template from
+``grove_rl.rewards.describe.describe_embodiment``, the argument shapes, signature and template from
 ``grove_rl.llm.api``, the allowed torch functions from ``grove_rl.llm.sandbox.ALLOWED_TORCH``.
 """
 
 from __future__ import annotations
 
-from grove_rl.describe import describe_embodiment
 from grove_rl.llm.api import FUNCTION_NAME, PARAMETER_DOCS, constants_for, template
 from grove_rl.llm.sandbox import ALLOWED_TORCH, SANDBOX_RULES
+from grove_rl.rewards.describe import describe_embodiment
 
 #: The seven parts, in order; each is a ``## <part>`` heading of the prompt.
 PROMPT_PARTS: tuple[str, ...] = (

@@ -18,7 +18,7 @@ class PPOConfig:
     """expert task logged as the evaluation signal (None: the embodiment's default task)"""
     reward: str = "expert"
     """the optimised reward: 'expert' (the task's expert reward), 'grove' (w_V R_V + w_L R_L), 'semantic' (R_V alone) or
-    'llm' (R_L alone); the last three are built from the reward flags (``grove_rl.reward_options``)"""
+    'llm' (R_L alone); the last three are built from the reward flags (``grove_rl.rewards.options``)"""
     total_steps: int = 1_000_000
     """environment steps to collect over the whole run (summed over environments)"""
     num_envs: int = 64

@@ -14,8 +14,8 @@ such as an LLM reward's components); ``events`` (a list of dicts, drained into
 ``reward_events.jsonl`` after every update); ``describe()`` (a dict stored in ``config.json`` as
 ``reward_setup``); and ``llm`` (an object with ``.code``: the reward code in use at the end is
 saved as ``reward_code.py``). Callbacks (:class:`TrainCallback`) see every environment step and
-every update: the reward design loop (:mod:`grove_rl.rdp`) and the rollout-pose recorder
-(:mod:`grove_rl.rollout_poses`) are callbacks.
+every update: the reward design loop (:mod:`grove_rl.rewards.design_loop`) and the rollout-pose recorder
+(:mod:`grove_rl.rollouts.poses`) are callbacks.
 
 Observation statistics are frozen while a rollout is collected, then merged with the rollout's
 observations; the behaviour log-probabilities and values are recomputed with the new
@@ -49,10 +49,10 @@ from tqdm import tqdm
 
 from grove_rl.envs.batched import BatchedMujocoEnv, RewardFn
 from grove_rl.factory import make_device_env, make_vector_env
-from grove_rl.metrics import plot_training_curve, reward_distance
 from grove_rl.ppo.agent import ActorCritic
 from grove_rl.ppo.checkpoint import save_policy
 from grove_rl.ppo.config import PPOConfig
+from grove_rl.ppo.metrics import plot_training_curve, reward_distance
 from grove_rl.rewards.expert import ExpertTask, get_task
 from grove_rl.rewards.grove import event_line
 

@@ -4,7 +4,7 @@ Each task is an evaluation signal logged during any training, whatever reward is
 and can itself be optimised (``--reward expert``). ``reward_low`` / ``reward_high`` are the
 per-step expert rewards whose sums over a whole episode, ``ExpertTask.return_bounds(steps)``
 for the episode length in use, map to 0 and 1 in the normalised curve of the reward distance
-(see ``grove_rl.metrics``); they are fixed references, not fitted to any run.
+(see ``grove_rl.ppo.metrics``); they are fixed references, not fitted to any run.
 """
 
 from __future__ import annotations

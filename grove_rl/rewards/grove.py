@@ -12,7 +12,7 @@ written by hand and compiled the same way (``--reward-code FILE``). Either may b
 | Pose2CLIP + LLM | Pose2CLIP | yes | with or without |
 
 Defaults: ``w_V = 1``, ``w_L = 1``, alive bonus 0, action cost 0 (see
-:class:`grove_rl.reward_options.GroveOptions`). After each call :attr:`GroveReward.last_terms`
+:class:`grove_rl.rewards.options.GroveOptions`). After each call :attr:`GroveReward.last_terms`
 holds the batch means of every term (``r_v``, ``r_l``, the weighted parts, the alive bonus, the
 action cost as subtracted and each R_L component as ``r_l/NAME``; the total is the reward
 training logs anyway) and
@@ -37,8 +37,8 @@ import torch
 
 from grove_rl.envs.batched import RewardFn
 from grove_rl.envs.body_state import BodyState
-from grove_rl.reward_options import GroveOptions
 from grove_rl.rewards.bound import MAX_ABS_REWARD
+from grove_rl.rewards.options import GroveOptions
 
 #: Columns every GROVE run logs per update (NaN where a term is absent).
 TERM_NAMES: tuple[str, ...] = ("r_v", "r_l", "weighted_r_v", "weighted_r_l", "alive", "action_cost")

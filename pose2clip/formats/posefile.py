@@ -11,7 +11,7 @@ One file holds one or more canonical sequences (schema ``pose2clip.posefile/1``)
 
 Poses recorded from RL rollouts, re-oriented to the canonical frame and written in this
 format, flow into ``pose2clip data build`` like any other source (kind ``canonical``);
-``grove train --save-poses-every N`` records them (``grove_rl.rollout_poses``).
+``grove train --save-poses-every N`` records them (``grove_rl.rollouts.poses``).
 """
 
 from __future__ import annotations

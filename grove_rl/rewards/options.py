@@ -63,7 +63,7 @@ class GroveOptions:
 
 @dataclass
 class RDPOptions:
-    """When the reward design loop asks the LLM for a new R_L (``grove_rl.rdp``)."""
+    """When the reward design loop asks the LLM for a new R_L (``grove_rl.rewards.design_loop``)."""
 
     drops: Annotated[int, _flat("rdp_drops")] = 8
     """consecutive drops of F (the mean R_V over the environments, each step) that trigger a regeneration"""

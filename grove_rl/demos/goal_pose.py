@@ -11,7 +11,7 @@ Three stages, each an arrow of the project's data flow, all on the CPU in minute
    squared action: PD targets away from the rest pose) so that joints R_V cannot see stay put.
 
 Then the untrained and the trained policy are rolled out (their mean actions) and compared with
-the goal as the humanoid shows it (:mod:`grove_rl.pose_eval`): hinge, body-rotation and segment
+the goal as the humanoid shows it (:mod:`grove_rl.rollouts.pose_eval`): hinge, body-rotation and segment
 errors and the share of wrists above the head. ``benchmarks/bench_grove_learning.py`` runs it
 in full and prints the figures; a heavy test runs a shorter version.
 """
@@ -29,13 +29,13 @@ import numpy as np
 import torch
 
 from grove_rl.body_map import hinge_angles_to_poses, hinges
-from grove_rl.pose_eval import GoalPose, rollout_pose_errors
 from grove_rl.ppo.agent import ActorCritic
 from grove_rl.ppo.config import PPOConfig
 from grove_rl.ppo.train import train
-from grove_rl.reward_options import GroveOptions, RewardArgs
-from grove_rl.reward_setup import build_reward
+from grove_rl.rewards.options import GroveOptions, RewardArgs
 from grove_rl.rewards.semantic import load_goal_pose
+from grove_rl.rollouts.pose_eval import GoalPose, rollout_pose_errors
+from grove_rl.runs.reward_setup import build_reward
 from pose2clip.formats.canonical import PoseSequence
 
 

@@ -22,8 +22,8 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 
-from grove_rl.reward_options import RDPOptions
 from grove_rl.rewards.grove import GroveReward, LLMReward
+from grove_rl.rewards.options import RDPOptions
 
 
 class DropRule:

@@ -1,6 +1,6 @@
 """From ``grove train``'s reward flags to the reward hook and the callbacks of a run.
 
-:func:`build_reward` reads :class:`grove_rl.reward_options.RewardArgs` and the run's
+:func:`build_reward` reads :class:`grove_rl.rewards.options.RewardArgs` and the run's
 ``PPOConfig`` and returns a :class:`RewardSetup`: the optimised reward (``None``: the expert
 reward), the training callbacks (the reward design loop, the rollout-pose recorder) and notes
 saying what was decided (printed by ``grove train``). Which parts each ``--reward`` uses:
@@ -29,9 +29,9 @@ import torch
 
 from grove_rl.envs.batched import RewardFn
 from grove_rl.ppo.config import PPOConfig
-from grove_rl.rdp import RewardDesignLoop, request_reward
-from grove_rl.reward_options import REWARDS, RewardArgs
+from grove_rl.rewards.design_loop import RewardDesignLoop, request_reward
 from grove_rl.rewards.grove import GroveReward, LLMReward
+from grove_rl.rewards.options import REWARDS, RewardArgs
 from grove_rl.rewards.semantic import HUMANOID15_FAMILY
 
 
@@ -123,7 +123,7 @@ def build_reward(args: RewardArgs, config: PPOConfig, run_dir: Path) -> RewardSe
         raise ValueError(f"--reward {kind!r}: expected one of {REWARDS}")
     setup = RewardSetup(None)
     if args.save_poses_every:
-        from grove_rl.rollout_poses import RolloutPoseRecorder
+        from grove_rl.rollouts.poses import RolloutPoseRecorder
 
         if config.env not in HUMANOID15_FAMILY:
             raise ValueError(f"--save-poses-every: rollout poses are humanoid15's ({', '.join(HUMANOID15_FAMILY)}), "

@@ -1,0 +1,1 @@
+"""What is done with a policy's rollouts: the poses it visits, how close it comes to a goal pose, its video."""
