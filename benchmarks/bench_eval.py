@@ -56,7 +56,7 @@ def timed_methods(n_poses: int, repeat: int, clip_model: str, image_size: int, n
     from pose2clip.eval.methods.sim import SimRenders
     from pose2clip.model.config import Pose2CLIPConfig
     from pose2clip.model.network import Pose2CLIP
-    from pose2clip.render.options import ClipOptions
+    from pose2clip.clip.options import ClipOptions
     from pose2clip.render.views import RenderSpec
 
     poses_file, texts_file = shipped_eval_set()

@@ -198,7 +198,8 @@ def main() -> None:
     from pose2clip.formats.store import write_pose_store
     from pose2clip.render.encode import shared_encoder
     from pose2clip.render.machine import choose_layout, this_machine
-    from pose2clip.render.options import ClipOptions, RenderOptions, resolve_options
+    from pose2clip.clip.options import ClipOptions
+    from pose2clip.render.options import RenderOptions, resolve_options
     from pose2clip.render.views import RenderSpec, ViewRenderer
     from pose2clip.testing.generator import random_poses
 

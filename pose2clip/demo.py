@@ -20,7 +20,7 @@ from tyro.conf import arg
 
 from pose2clip.checkout import find_in_checkout
 from pose2clip.cli_app import Command
-from pose2clip.render.options import ClipOptions
+from pose2clip.clip.options import ClipOptions
 
 SAMPLE_MANIFEST = Path("datasets") / "manifests" / "sample.toml"
 """Where the sample manifest lies in a source checkout (the wheel does not carry datasets/)."""

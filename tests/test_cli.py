@@ -17,8 +17,9 @@ from grove_rl import cli as grove_cli
 from grove_rl.ppo.config import PPOConfig
 from pose2clip import cli, demo
 from pose2clip.cli_app import Command, run_app
+from pose2clip.clip.options import ClipOptions
 from pose2clip.model.options import FitOptions
-from pose2clip.render.options import ClipOptions, RenderError, RenderOptions
+from pose2clip.render.options import RenderError, RenderOptions
 from pose2clip.render.views import RenderSpec
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,8 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from pose2clip.clip.factory import unit_rows
+from pose2clip.clip.options import ClipOptions
 from pose2clip.eval.methods import METHOD_NAMES, MethodParts, build_method, parse_method_names
-from pose2clip.eval.methods.clip import SharedClip, unit_rows
+from pose2clip.eval.methods.clip import SharedClip
 from pose2clip.eval.methods.hq import HQRenders
 from pose2clip.eval.methods.prompts import (
     RED,
@@ -19,7 +21,6 @@ from pose2clip.eval.methods.prompts import (
     vlm_rm_reward,
 )
 from pose2clip.eval.methods.sim import LOOKAT, SimRenders, project_points, view_azimuths
-from pose2clip.render.options import ClipOptions
 from pose2clip.render.rig import CAMERA_DISTANCE
 from pose2clip.render.views import RenderSpec
 from pose2clip.testing.generator import random_poses

@@ -8,6 +8,7 @@ import pytest
 import torch
 from PIL import Image
 
+from pose2clip.clip.options import ClipOptions
 from pose2clip.render.clip_encoder import ClipImageEncoder
 from pose2clip.render.machine import (
     REFERENCE_ENCODE_S,
@@ -20,7 +21,7 @@ from pose2clip.render.machine import (
     resolve_autocast,
     this_machine,
 )
-from pose2clip.render.options import ClipOptions, RenderOptions, resolve_options
+from pose2clip.render.options import RenderOptions, resolve_options
 
 TINY = {
     "embed_dim": 32,
@@ -126,12 +127,12 @@ def test_encoder_records_the_resolved_precision(tiny_config):
     expected = resolve_autocast("auto", encoder.device, this_machine().native_bf16)
     assert encoder.autocast == expected and encoder.provenance()["clip_autocast"] == expected != "auto"
     assert encoder.batch_size == (512 if encoder.cuda else 64)
-    assert ClipOptions(model=tiny_config, pretrained="random", autocast="bf16").build().provenance()["clip_autocast"] == "bf16"
+    assert ClipImageEncoder.from_options(ClipOptions(model=tiny_config, pretrained="random", autocast="bf16")).provenance()["clip_autocast"] == "bf16"
 
 
 def test_batched_preprocessing_equals_the_models_transform_bit_for_bit(tiny_config):
     encoder = ClipImageEncoder(tiny_config, pretrained="random", autocast="none")
-    assert encoder._tensor_preprocess is not None  # open_clip's standard transform is recognised
+    assert encoder._transform is not None  # open_clip's standard transform is recognised
     images = np.random.default_rng(0).integers(0, 256, (5, 64, 64, 3), dtype=np.uint8)
     staged, event = encoder._stage(images)
     assert staged.dtype == torch.uint8 and event is None  # pixels travel as uint8; normalised on the device

@@ -18,14 +18,13 @@ MuJoCo or open_clip; each field's docstring is its ``--help`` text (see docs/cli
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Literal
 
-from tyro.conf import arg
+from tyro.conf import Suppress, arg
 
-from pose2clip.render.clip_encoder import AUTOCAST_DTYPES, DEFAULT_MODEL, DEFAULT_PRETRAINED
-from pose2clip.render.options import ClipOptions
+from pose2clip.clip.options import ClipOptions
 
 #: What ``grove train --reward`` can optimise.
 REWARDS = ("expert", "grove", "semantic", "llm")
@@ -88,6 +87,14 @@ class RDPOptions:
 
 
 @dataclass
+class RenderRewardClip(ClipOptions):
+    """--rv render: the CLIP of the render reward (as ``pose2clip render``'s; random weights seeded by --seed)."""
+
+    seed: Suppress[int] = 0
+    """the run's --seed (set by ``RewardArgs.clip_options``)"""
+
+
+@dataclass
 class RewardArgs:
     """What ``grove train`` optimises besides the expert reward: the GROVE reward and its parts."""
 
@@ -107,16 +114,8 @@ class RewardArgs:
     """--rv render: VLM-RM's projection strength alpha in [0, 1]"""
     render_size: int = 224
     """--rv render: pixels per side of each of the five views"""
-    clip_model: str = DEFAULT_MODEL
-    """--rv render: open_clip model name, or the path of a model-config JSON"""
-    clip_pretrained: str = DEFAULT_PRETRAINED
-    """--rv render: open_clip weights tag, or 'random' (seeded by --seed: smoke runs only)"""
-    clip_weights: str | None = None
-    """--rv render: local open_clip weights file (overrides --clip-pretrained)"""
-    clip_autocast: Literal[AUTOCAST_DTYPES] = "none"  # type: ignore[valid-type]
-    """--rv render: autocast dtype of the image tower"""
-    clip_batch_size: int = 64
-    """--rv render: images per CLIP batch"""
+    clip: Annotated[RenderRewardClip, arg(name="")] = field(
+        default_factory=lambda: RenderRewardClip(autocast="none", batch_size=64))
     llm: str | None = None
     """LLM that writes R_L: the model name on an OpenAI-compatible server (None: $GROVE_LLM_MODEL if set);
     the key is $OPENAI_API_KEY, never a flag"""
@@ -142,8 +141,7 @@ class RewardArgs:
 
     def clip_options(self, seed: int) -> ClipOptions:
         """The render reward's CLIP image encoder as ``pose2clip render`` describes one (``seed``: the run's)."""
-        return ClipOptions(model=self.clip_model, pretrained=self.clip_pretrained, weights=self.clip_weights,
-                           autocast=self.clip_autocast, batch_size=self.clip_batch_size, seed=seed)
+        return replace(self.clip, seed=seed)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.vlm_alpha <= 1.0:
@@ -154,4 +152,4 @@ class RewardArgs:
             raise ValueError(f"--save-poses-every: expected 0 (off) or a positive step count, found {self.save_poses_every}")
 
 
-__all__ = ["GroveOptions", "RDPOptions", "REWARDS", "RewardArgs"]
+__all__ = ["GroveOptions", "RDPOptions", "REWARDS", "RenderRewardClip", "RewardArgs"]

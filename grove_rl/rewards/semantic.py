@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from grove_rl.body_map import canonical_to_qpos, encode_body_state
 from grove_rl.envs.body_state import BodyState
+from pose2clip.clip.factory import unit_rows
 from pose2clip.formats.canonical import PoseSequence
 from pose2clip.model.encodings import get_encoding
 from pose2clip.model.network import Pose2CLIP
@@ -105,7 +105,7 @@ class Pose2ClipReward:
                              f"found shape {tuple(target.shape)}")
         if not torch.isfinite(target).all() or float(target.norm()) == 0.0:
             raise ValueError("target: the target feature must be finite and non-zero")
-        self.target = F.normalize(target, dim=0)
+        self.target = unit_rows(target)
         self.label = label
         self.__name__ = "pose2clip"
 
@@ -139,7 +139,7 @@ class Pose2ClipReward:
     def features(self, state: BodyState) -> torch.Tensor:
         """Unit Pose2CLIP features (N, D) of the states' poses, on the model's device."""
         encodings = encode_body_state(_state_on(state, self.device), self.model.config.encoding)
-        return F.normalize(self.model(encodings), dim=-1)
+        return unit_rows(self.model(encodings))
 
     def __call__(self, state: BodyState, action: torch.Tensor) -> torch.Tensor:
         """Cosine (N,) of each environment's pose feature with the target."""
@@ -183,8 +183,8 @@ class RenderClipReward:
         self.model = mujoco.MjModel.from_xml_path(str(self.embodiment.model_path))
         self.data = mujoco.MjData(self.model)
         self.encoder = encoder
-        self.target = _unit(np.asarray(target, np.float64).reshape(-1))
-        self.baseline = None if baseline is None else _unit(np.asarray(baseline, np.float64).reshape(-1))
+        self.target = unit_rows(np.asarray(target, np.float64).reshape(-1))
+        self.baseline = None if baseline is None else unit_rows(np.asarray(baseline, np.float64).reshape(-1))
         self.alpha, self.label = alpha, label
         self._views = MujocoSceneViews(self.model, image_size, platform)
         self.__name__ = "render_clip"
@@ -192,9 +192,7 @@ class RenderClipReward:
     @staticmethod
     def text_tower(encoder) -> ClipTextTower:
         """The text tower of the encoder's own CLIP model (same weights as its image tower)."""
-        import open_clip
-
-        return ClipTextTower(encoder.model, open_clip.get_tokenizer(encoder.model_name))
+        return ClipTextTower.of(encoder.clip)
 
     @classmethod
     def from_instruction(cls, embodiment: str, instruction: str, encoder, baseline: str | None = None,
@@ -234,7 +232,7 @@ class RenderClipReward:
         images = self.render(qpos)
         n, views = images.shape[:2]
         features = self.encoder.encode(images.reshape(n * views, *images.shape[2:]))
-        return _unit(_unit(features.astype(np.float64)).reshape(n, views, -1).mean(axis=1))
+        return unit_rows(unit_rows(features.astype(np.float64)).reshape(n, views, -1).mean(axis=1))
 
     def __call__(self, state: BodyState, action: torch.Tensor) -> torch.Tensor:
         """R_V (N,): cosine with the target, or VLM-RM's reward with the baseline."""
@@ -250,11 +248,6 @@ class RenderClipReward:
     def close(self) -> None:
         """Free the GL context."""
         self._views.close()
-
-
-def _unit(x: np.ndarray) -> np.ndarray:
-    """Rows (or the vector) scaled to unit length."""
-    return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
 
 __all__ = ["HUMANOID15_FAMILY", "Pose2ClipReward", "RenderClipReward", "load_goal_pose", "shown_goal_state"]

@@ -66,7 +66,9 @@ def _semantic_reward(args: RewardArgs, config: PPOConfig) -> RewardFn:
         if goal is not None:
             return Pose2ClipReward.from_goal_pose(model, goal)
         return Pose2ClipReward.from_instruction(model, args.instruction)
-    encoder = args.clip_options(config.seed).build()
+    from pose2clip.render.clip_encoder import ClipImageEncoder
+
+    encoder = ClipImageEncoder.from_options(args.clip_options(config.seed))
     kwargs = {"alpha": args.vlm_alpha, "image_size": args.render_size}
     if goal is not None:
         return RenderClipReward.from_goal_pose(config.env, goal, encoder, **kwargs)

@@ -24,8 +24,8 @@ from tyro.conf import OmitArgPrefixes, Positional, arg
 
 from pose2clip.checks import at_least, within
 from pose2clip.cli_app import Command
+from pose2clip.clip.options import ClipOptions
 from pose2clip.eval.methods import SIM_METHODS, VlmRmSettings, parse_method_names
-from pose2clip.render.options import ClipOptions
 from pose2clip.render.views import RenderSpec
 
 

@@ -71,11 +71,9 @@ def check_robot_texts(texts: EvalTexts) -> list[str]:
 
 def clip_tokenizer(model: str):
     """The open_clip tokenizer of a CLIP model name or model-config JSON (no weights are loaded)."""
-    import open_clip
+    from pose2clip.clip.factory import tokenizer_of
 
-    from pose2clip.render.clip_encoder import _register_config_file
-
-    return open_clip.get_tokenizer(_register_config_file(model, open_clip))
+    return tokenizer_of(model)
 
 
 def clip_token_count(tokenizer, text: str) -> int | None:

@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
 
+from pose2clip.clip.factory import unit_rows
 from pose2clip.formats.canonical import PoseSequence
 from pose2clip.model.checkpoint import load_state, resolve_checkpoint, save_checkpoint
 from pose2clip.model.config import Pose2CLIPConfig
@@ -110,7 +110,7 @@ class Pose2CLIP(nn.Module, PyTorchModelHubMixin, library_name="pose2clip", tags=
         on CPU than one pass over 4096 poses, measured interleaved on the 2-core CI machine).
         """
         x = self.prepare(poses)
-        out = [F.normalize(self(x[i : i + batch_size]), dim=-1) for i in range(0, len(x), batch_size)]
+        out = [unit_rows(self(x[i : i + batch_size])) for i in range(0, len(x), batch_size)]
         return torch.cat(out) if out else x.new_zeros((0, self.config.output_dim))
 
     def text_tower(self) -> ClipTextTower:

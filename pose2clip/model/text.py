@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 
-RANDOM = "random"  # the renderer's tag for seeded random CLIP weights
+from pose2clip.clip.factory import LoadedClip, load_clip, unit_rows
+from pose2clip.clip.options import RANDOM
 
 
 class ClipTextTower:
@@ -23,9 +24,14 @@ class ClipTextTower:
         self.tokenizer = tokenizer
 
     @classmethod
+    def of(cls, clip: LoadedClip) -> "ClipTextTower":
+        """The text tower of a loaded CLIP (the same model object as its image tower)."""
+        return cls(clip.model, clip.tokenizer)
+
+    @classmethod
     def load(cls, clip_model: str, clip_pretrained: str, random_seed: int | None = None,
              device: str | torch.device = "cpu") -> "ClipTextTower":
-        """Build ``clip_model`` with the weights the shards were encoded with, through open_clip.
+        """Build ``clip_model`` with the weights the shards were encoded with (:func:`pose2clip.clip.factory.load_clip`).
 
         ``clip_pretrained`` is as the renderer records it: an open_clip weights tag (e.g.
         ``laion2b_s34b_b79k``, fetched through huggingface_hub), a local weights file path, or
@@ -33,28 +39,16 @@ class ClipTextTower:
         for smoke runs). ``file:NAME`` (a file whose path was not recorded) cannot be resolved:
         pass the file's path instead.
         """
-        import open_clip
-
         if clip_pretrained == RANDOM:
             if random_seed is None:
                 raise ValueError(f"clip_pretrained: random weights of {clip_model!r} need their seed, found none")
-            torch.manual_seed(random_seed)
-            source = None
         elif clip_pretrained.startswith("file:") or not clip_pretrained:
             raise ValueError(
                 f"clip_pretrained: expected a weights tag or a local file path for {clip_model!r}, found "
                 f"{clip_pretrained!r}; pass ClipTextTower.load({clip_model!r}, '/path/to/weights')"
             )
-        else:
-            source = clip_pretrained
-        try:
-            model = open_clip.create_model(clip_model, pretrained=source, device=device)
-        except Exception as err:
-            raise RuntimeError(
-                f"could not load open_clip {clip_model!r} with weights {clip_pretrained!r} "
-                f"(hub tags need internet; offline pass a local file): {err}"
-            ) from err
-        return cls(model, open_clip.get_tokenizer(clip_model))
+        weights = clip_pretrained if clip_pretrained != RANDOM and Path(clip_pretrained).is_file() else None
+        return cls.of(load_clip(clip_model, clip_pretrained, weights, str(device), random_seed or 0))
 
     @torch.no_grad()
     def encode(self, texts: Sequence[str] | str) -> torch.Tensor:
@@ -62,4 +56,4 @@ class ClipTextTower:
         texts = [texts] if isinstance(texts, str) else list(texts)
         device = next(self.model.parameters()).device
         tokens = self.tokenizer(texts).to(device)
-        return F.normalize(self.model.encode_text(tokens).float(), dim=-1)
+        return unit_rows(self.model.encode_text(tokens).float())

@@ -1,45 +1,34 @@
-"""CLIP image encoder on open_clip: any model name and weights tag, a local weights file, or random.
+"""CLIP image encoder: the image tower of a model built by :func:`pose2clip.clip.factory.load_clip`.
 
-Default: ``ViT-B-32`` with the ``laion2b_s34b_b79k`` tag, the features the reference code
-distilled from. ``pretrained="random"`` builds the architecture with seeded random weights for
-offline smoke runs (the features then mean nothing; a loud warning says so). A model name may
-also be the path of an open_clip model-config JSON file, registered with
-``open_clip.add_model_config`` under the file's stem.
+Default: ``ViT-B-32`` with the ``laion2b_s34b_b79k`` tag (``pose2clip.clip.options``), the
+features the reference code distilled from; any open_clip model name or config JSON, weights
+tag, local file or seeded random weights (see the factory).
 
-Images go through the model's own preprocessing transform (for images already at the model's
-input size, the same arithmetic on the whole batch at once: equal bit for bit, much cheaper),
-are batched, run on CUDA when present, under the autocast dtype chosen by
-``machine.resolve_autocast`` (``auto``: fp16 on CUDA, bf16 on a CPU with native bf16, else
-fp32); the raw (unnormalised) image features are returned as float32. On CUDA a batch goes
-from pinned host memory to the GPU with a non-blocking copy on a side stream, and
-``encode_stream`` stages the next batches in a thread while the GPU encodes this one.
+Images go through the model's own preprocessing transform, as whole batches on the device when
+it is open_clip's standard one (``pose2clip.clip.preprocess``: images of another square size are
+resized there exactly as the transform's PIL bicubic resize does, then scaled and normalised;
+equal bit for bit, much cheaper than image by image); a model with another transform, or
+non-square images, go through the transform image by image. Batches run on CUDA when present,
+under the autocast dtype chosen by ``machine.resolve_autocast`` (``auto``: fp16 on CUDA, bf16 on
+a CPU with native bf16, else fp32); the raw (unnormalised) image features are returned as
+float32. On CUDA a batch goes from pinned host memory to the GPU with a non-blocking copy on a
+side stream, and ``encode_stream`` stages the next batches in a thread while the GPU encodes
+this one.
 """
 
 from __future__ import annotations
 
 import queue
-import sys
 import threading
 from collections.abc import Iterable, Iterator
-from pathlib import Path
 
 import numpy as np
 
+from pose2clip.clip.options import AUTOCAST_DTYPES, DEFAULT_MODEL, DEFAULT_PRETRAINED, ClipOptions
 from pose2clip.render.machine import native_bf16, resolve_autocast
 
-DEFAULT_MODEL = "ViT-B-32"
-DEFAULT_PRETRAINED = "laion2b_s34b_b79k"
-RANDOM = "random"
-AUTOCAST_DTYPES = ("auto", "none", "bf16", "fp16")
 #: Images per forward pass when no batch size is given.
 DEFAULT_BATCH = {"cpu": 64, "cuda": 512}
-
-RANDOM_WARNING = (
-    "\n" + "!" * 78 + "\n"
-    "!! CLIP model {model} built with RANDOM weights (--clip-pretrained random).\n"
-    "!! Its features mean nothing: use them only to smoke-test the pipeline, never to train.\n"
-    + "!" * 78
-)
 
 
 class ClipImageEncoder:
@@ -56,6 +45,8 @@ class ClipImageEncoder:
             (``self.autocast`` is the resolved dtype: never 'auto').
         batch_size: images per forward pass (None: ``DEFAULT_BATCH`` of the device).
         seed: torch seed for random weights, so that random runs are reproducible.
+        clip: an already built :class:`pose2clip.clip.factory.LoadedClip` to encode with
+            (model, pretrained, weights, device and seed are then its own).
     """
 
     def __init__(
@@ -67,49 +58,38 @@ class ClipImageEncoder:
         autocast: str = "auto",
         batch_size: int | None = None,
         seed: int = 0,
+        clip=None,
     ) -> None:
-        import open_clip
         import torch
+
+        from pose2clip.clip.factory import load_clip
+        from pose2clip.clip.preprocess import standard_transform
 
         if autocast not in AUTOCAST_DTYPES:
             raise ValueError(f"autocast must be one of {AUTOCAST_DTYPES}, got {autocast!r}")
         self._torch = torch
-        self.model_name = _register_config_file(model, open_clip)
-        self.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+        self.clip = clip if clip is not None else load_clip(model, pretrained, weights, device, seed)
+        self.model, self.preprocess, self.model_name = self.clip.model, self.clip.preprocess, self.clip.model_name
+        self.device, self.seed, self.pretrained = self.clip.device, self.clip.seed, self.clip.pretrained
         self.cuda = self.device.split(":")[0] == "cuda"
         self.autocast = resolve_autocast(autocast, self.device, native_bf16(_cpu_flags()))
         self.batch_size = batch_size or DEFAULT_BATCH["cuda" if self.cuda else "cpu"]
-        if weights is not None:
-            if not Path(weights).is_file():
-                raise FileNotFoundError(f"--clip-weights {weights}: no such file (expected an open_clip state dict)")
-            source = str(weights)
-        elif pretrained == RANDOM:
-            source = None
-        else:
-            known = open_clip.list_pretrained_tags_by_model(self.model_name)
-            if known and pretrained not in known:
-                raise ValueError(f"CLIP model {self.model_name!r} has no weights tag {pretrained!r}; known tags: {known}")
-            source = pretrained
-        torch.manual_seed(seed)
-        try:
-            net, _, preprocess = open_clip.create_model_and_transforms(self.model_name, pretrained=source, device=self.device)
-        except RuntimeError as exc:
-            raise RuntimeError(
-                f"could not load CLIP weights {source!r} for {self.model_name!r} ({exc}). Hub tags need internet; "
-                "offline, pass a local file with --clip-weights PATH or use --clip-pretrained random for a smoke run"
-            ) from exc
-        self.model, self.preprocess = net.eval(), preprocess
-        self._tensor_preprocess = _tensor_preprocess_params(preprocess)
-        if self._tensor_preprocess is not None:  # on the device once: a tensor made per batch would sync the GPU
-            _, mean, std = self._tensor_preprocess
-            self._mean_std = tuple(torch.tensor(v, device=self.device)[:, None, None] for v in (mean, std))
+        self._transform = standard_transform(self.preprocess)
+        if self._transform is not None:  # on the device once: a tensor made per batch would sync the GPU
+            self._mean_std = tuple(torch.tensor(v, device=self.device)[:, None, None]
+                                   for v in (self._transform.mean, self._transform.std))
         self._copy_stream = torch.cuda.Stream(self.device) if self.cuda else None
-        self.pretrained = "random" if source is None else (f"file:{Path(source).name}" if weights else pretrained)
-        self.weights_sha256 = _sha256(weights) if weights else None
-        self.config_sha256 = _sha256(model) if model.endswith(".json") else None
-        self.seed = seed
-        if source is None:
-            print(RANDOM_WARNING.format(model=self.model_name), file=sys.stderr, flush=True)
+
+    @classmethod
+    def from_options(cls, options: ClipOptions, clip=None) -> "ClipImageEncoder":
+        """The encoder ``options`` describe (on ``clip``, a :class:`LoadedClip`, when one is already built)."""
+        return cls(options.model, options.pretrained, options.weights, options.device, options.autocast,
+                   options.batch_size, options.seed, clip)
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """(H, W) of the model's input."""
+        return self.clip.input_size
 
     @property
     def dim(self) -> int:
@@ -173,19 +153,20 @@ class ClipImageEncoder:
     def _stage(self, images: np.ndarray):
         """A batch on its way to the device: (tensor, CUDA event or None).
 
-        Images at the model's input size stay uint8 pixels (N, H, W, 3), normalised on the
-        device by ``model_input``; others go through the model's transform image by image. On
-        CUDA the tensor is copied from pinned memory, non-blocking, on the copy stream.
+        Square images stay uint8 pixels (N, H, W, 3), resized (when not at the model's input
+        size) and normalised on the device by ``model_input``; other images, or a model whose
+        transform is not open_clip's standard one, go through the model's transform image by
+        image. On CUDA the tensor is copied from pinned memory, non-blocking, on the copy stream.
         """
         from PIL import Image
 
         torch = self._torch
-        if self._at_input_size(images):
-            batch = torch.from_numpy(np.ascontiguousarray(images))
-        elif len(images):
-            batch = torch.stack([self.preprocess(Image.fromarray(im)) for im in images])
-        else:
+        if not len(images):
             return None, None
+        if self._on_device(images):
+            batch = torch.from_numpy(np.ascontiguousarray(images))
+        else:
+            batch = torch.stack([self.preprocess(Image.fromarray(im)) for im in images])
         if not self.cuda:
             return batch, None
         with torch.cuda.stream(self._copy_stream):
@@ -194,15 +175,23 @@ class ClipImageEncoder:
             event.record(self._copy_stream)
         return batch, event
 
-    def _at_input_size(self, images: np.ndarray) -> bool:
-        return self._tensor_preprocess is not None and images.shape[1:] == (*self._tensor_preprocess[0], 3)
+    def _on_device(self, images: np.ndarray) -> bool:
+        """Whether the batch is preprocessed on the device: the standard transform, square RGB images."""
+        return self._transform is not None and images.ndim == 4 and images.shape[1] == images.shape[2] \
+            and images.shape[3] == 3
 
     def model_input(self, batch):
-        """The model's input (N, 3, H, W) float32 of a staged batch: uint8 pixels (N, H, W, 3) are scaled and
-        normalised as the model's transform does (ToTensor, Normalize: the same arithmetic, bit for bit)."""
+        """The model's input (N, 3, H, W) float32 of a staged batch: uint8 pixels (N, S, S, 3) are resized to the
+        input size as the transform's PIL bicubic resize does, then scaled and normalised as its ToTensor and
+        Normalize do (the same arithmetic, bit for bit)."""
+        from pose2clip.clip.preprocess import pil_bicubic_resize
+
         torch = self._torch
         if batch.dtype != torch.uint8:
             return batch
+        size = self._transform.size[0]
+        if batch.shape[1] != size:
+            batch = pil_bicubic_resize(batch, size)
         mean, std = self._mean_std
         return batch.permute(0, 3, 1, 2).contiguous().to(torch.float32).div(255).sub_(mean).div_(std)
 
@@ -223,39 +212,9 @@ class ClipImageEncoder:
 
     def provenance(self) -> dict:
         """What identifies the features: model, weights tag or file hash, precision."""
-        from importlib.metadata import version
-
-        info = {
-            "clip_model": self.model_name,
-            "clip_pretrained": self.pretrained,
-            "clip_autocast": self.autocast,
-            "clip_package": f"open_clip_torch {version('open_clip_torch')}",
-            "feature_dim": self.dim,
-        }
-        if self.weights_sha256:
-            info["clip_weights_sha256"] = self.weights_sha256
-        if self.config_sha256:
-            info["clip_model_config_sha256"] = self.config_sha256
-        if self.pretrained == RANDOM:
-            info["clip_random_seed"] = self.seed
-        return info
-
-
-def _tensor_preprocess_params(preprocess) -> tuple[tuple[int, int], tuple, tuple] | None:
-    """((H, W), mean, std) when ``preprocess`` is open_clip's Resize, CenterCrop, convert, ToTensor,
-    Normalize to a square size (so an image already of that size is only scaled and normalised),
-    else None."""
-    from torchvision import transforms as T
-
-    steps = list(getattr(preprocess, "transforms", []))
-    names = [type(t).__name__ for t in steps]
-    if names != ["Resize", "CenterCrop", "MaybeConvertMode", "MaybeToTensor", "Normalize"]:
-        return None
-    resize, crop, normalize = steps[0], steps[1], steps[4]
-    size = resize.size if isinstance(resize.size, int) else (resize.size[0] if len(resize.size) == 1 else None)
-    if not isinstance(resize, T.Resize) or size is None or tuple(crop.size) != (size, size):
-        return None
-    return (size, size), tuple(normalize.mean), tuple(normalize.std)
+        info = self.clip.provenance()
+        return {"clip_model": info.pop("clip_model"), "clip_pretrained": info.pop("clip_pretrained"),
+                "clip_autocast": self.autocast, **info}
 
 
 def _cpu_flags() -> frozenset[str]:
@@ -263,22 +222,3 @@ def _cpu_flags() -> frozenset[str]:
     from pose2clip.render.machine import this_machine
 
     return this_machine().cpu_flags
-
-
-def _register_config_file(model: str, open_clip) -> str:
-    """Register a model-config JSON path with open_clip and return its model name."""
-    path = Path(model)
-    if path.suffix == ".json":
-        if not path.is_file():
-            raise FileNotFoundError(f"CLIP model config {path} not found (expected an open_clip model-config JSON)")
-        open_clip.add_model_config(path)
-        return path.stem
-    if model not in open_clip.list_models() and not model.startswith(("hf-hub:", "local-dir:")):
-        raise ValueError(f"unknown CLIP model {model!r}; see open_clip.list_models() or pass a config JSON path")
-    return model
-
-
-def _sha256(path: str) -> str:
-    from pose2clip.formats.shards import file_sha256
-
-    return file_sha256(path)

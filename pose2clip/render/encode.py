@@ -14,7 +14,7 @@ import numpy as np
 
 from pose2clip.formats.canonical import POSE_FIELDS
 from pose2clip.formats.store import PoseStore
-from pose2clip.render.options import ClipOptions
+from pose2clip.clip.options import ClipOptions
 from pose2clip.render.rig import VIEW_YAWS_DEG
 
 NUM_VIEWS = len(VIEW_YAWS_DEG)
@@ -50,5 +50,7 @@ def shared_encoder(clip: ClipOptions):
     key = json.dumps(asdict(clip), sort_keys=True)
     if key not in _ENCODERS:
         _ENCODERS.clear()
-        _ENCODERS[key] = clip.build()
+        from pose2clip.render.clip_encoder import ClipImageEncoder
+
+        _ENCODERS[key] = ClipImageEncoder.from_options(clip)
     return _ENCODERS[key]

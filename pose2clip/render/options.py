@@ -2,7 +2,8 @@
 
 These dataclasses are what ``pose2clip render`` exposes as flags (one field, one flag); the
 pipeline and both backends read them. ``RenderSpec`` (body, renderer, image size) lives with
-the renderer in :mod:`pose2clip.render.views`.
+the renderer in :mod:`pose2clip.render.views`; ``ClipOptions`` (which CLIP) in
+:mod:`pose2clip.clip.options`.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Annotated, Literal
 from tyro.conf import OmitArgPrefixes, arg
 
 from pose2clip.checks import at_least
-from pose2clip.render.clip_encoder import AUTOCAST_DTYPES, DEFAULT_MODEL, DEFAULT_PRETRAINED
+from pose2clip.clip.options import ClipOptions
 from pose2clip.render.machine import REFERENCE_RENDER_S, Layout, Machine, choose_layout, reference_encode_s
 from pose2clip.render.views import RenderSpec
 
@@ -25,41 +26,6 @@ AUTO_CHUNK = {"cpu": 8, "cuda": 64}
 
 class RenderError(RuntimeError):
     """A render run that cannot go on; the finished shards stay intact."""
-
-
-def _clip_flag(name: str) -> object:
-    """The flag ``--clip-NAME`` wherever ``ClipOptions`` is nested (render, demo)."""
-    return arg(name=f"clip_{name}", prefix_name=False)
-
-
-@dataclass
-class ClipOptions:
-    """Which CLIP image encoder to use (see ``ClipImageEncoder``)."""
-
-    model: Annotated[str, _clip_flag("model")] = DEFAULT_MODEL
-    """open_clip model name, or the path of a model-config JSON"""
-    pretrained: Annotated[str, _clip_flag("pretrained")] = DEFAULT_PRETRAINED
-    """open_clip weights tag, or 'random' (seeded random weights: smoke runs only)"""
-    weights: Annotated[str | None, _clip_flag("weights")] = None
-    """local open_clip weights file (overrides --clip-pretrained)"""
-    device: Annotated[str | None, _clip_flag("device")] = None
-    """torch device (None: cuda when present, else cpu)"""
-    autocast: Annotated[Literal[AUTOCAST_DTYPES], _clip_flag("autocast")] = "auto"
-    """autocast dtype of the image tower (auto: fp16 on CUDA, bf16 on a CPU with native bf16, else none = fp32)"""
-    batch_size: Annotated[int | None, _clip_flag("batch_size")] = None
-    """images per encoder forward pass (None: 64 on CPU, 512 on CUDA)"""
-    seed: Annotated[int, arg(prefix_name=False)] = 0
-    """seed of the random weights of --clip-pretrained random"""
-
-    def __post_init__(self) -> None:
-        if self.batch_size is not None:
-            at_least(self, 1, "batch_size")
-
-    def build(self):
-        """The encoder these options describe."""
-        from pose2clip.render.clip_encoder import ClipImageEncoder
-
-        return ClipImageEncoder(self.model, self.pretrained, self.weights, self.device, self.autocast, self.batch_size, self.seed)
 
 
 @dataclass

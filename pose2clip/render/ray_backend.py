@@ -27,11 +27,12 @@ class ShardEncoder:
         os.environ.setdefault("LP_NUM_THREADS", "1")
         import torch
 
+        from pose2clip.render.clip_encoder import ClipImageEncoder
         from pose2clip.render.views import ViewRenderer
 
         torch.set_num_threads(1)
         self.views = ViewRenderer(spec)
-        self.encoder = clip.build()
+        self.encoder = ClipImageEncoder.from_options(clip)
 
     def features(self, shard: int, poses: dict, rows: np.ndarray, chunk_size: int, save_images: str | None):
         """(shard, features (N, 5, D)) of one shard's poses, encoded chunk by chunk like the local backend."""

@@ -1,10 +1,9 @@
 """One open_clip model shared by every method of the evaluation: its image tower and its text tower.
 
-The image tower is the render stage's :class:`pose2clip.render.clip_encoder.ClipImageEncoder`
-(model name, weights tag, local file or ``random``; its preprocessing, batching and autocast);
-the text tower is :class:`pose2clip.model.text.ClipTextTower` wrapped around the *same*
-``open_clip`` model object, so the weights are loaded once and the image and text features
-always come from one model.
+The model is loaded once by :func:`pose2clip.clip.factory.load_clip`; the image tower is the
+render stage's :class:`pose2clip.render.clip_encoder.ClipImageEncoder` on it (preprocessing,
+batching, autocast), the text tower :class:`pose2clip.model.text.ClipTextTower` on the *same*
+model object, so the image and text features always come from one model.
 """
 
 from __future__ import annotations
@@ -13,7 +12,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from pose2clip.render.options import ClipOptions
+from pose2clip.clip.factory import unit_rows
+from pose2clip.clip.options import RANDOM, ClipOptions
 
 
 class SharedClip:
@@ -25,13 +25,12 @@ class SharedClip:
     """
 
     def __init__(self, options: ClipOptions, progress: bool = False) -> None:
-        import open_clip
-
         from pose2clip.model.text import ClipTextTower
+        from pose2clip.render.clip_encoder import ClipImageEncoder
 
         self.progress = progress
-        self.image = options.build()
-        self.text = ClipTextTower(self.image.model, open_clip.get_tokenizer(self.image.model_name))
+        self.image = ClipImageEncoder.from_options(options)
+        self.text = ClipTextTower.of(self.image.clip)
         self._features: dict[str, np.ndarray] = {}
 
     @property
@@ -86,13 +85,7 @@ class SharedClip:
         mine = (self.image.model_name, self.image.pretrained)
         if (clip_model, clip_pretrained) != mine:
             return False, f"recorded CLIP {clip_model!r} / {clip_pretrained!r}, this run's {mine[0]!r} / {mine[1]!r}"
-        if clip_pretrained == "random" and clip_random_seed != self.image.seed:
+        if clip_pretrained == RANDOM and clip_random_seed != self.image.seed:
             return False, f"random CLIP weights of seed {clip_random_seed}, this run's seed {self.image.seed}"
         return True, f"the same CLIP ({clip_model!r} / {clip_pretrained!r})"
 
-
-def unit_rows(x: np.ndarray) -> np.ndarray:
-    """Rows of ``x`` scaled to unit length (float32); an all-zero row stays zero."""
-    x = np.asarray(x, np.float32)
-    norm = np.linalg.norm(x, axis=-1, keepdims=True)
-    return x / np.maximum(norm, 1e-12)

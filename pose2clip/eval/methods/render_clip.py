@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pose2clip.eval.methods.clip import SharedClip, unit_rows
+from pose2clip.clip.factory import unit_rows
+from pose2clip.eval.methods.clip import SharedClip
 from pose2clip.eval.methods.hq import HQRenders, shard_features
 from pose2clip.eval.methods.prompts import ROBOT_SUBJECT, draw_red_circle, robot_prompt, vlm_rm_reward
 from pose2clip.eval.methods.sim import SimRenders, pose_digest
