@@ -32,8 +32,6 @@ from smoke_clip import tiny_clip_config  # noqa: E402  (benchmarks/: the --smoke
 
 from pose2clip.render.machine import this_machine  # noqa: E402
 
-
-RENDER_METHODS = ("sim_render", "image_prompt", "text_prompt", "vlm_rm", "hq_render")
 SMOKE = {"poses": 2, "texts": 3, "repeat": 1, "image_size": 64, "threads": 1}  # --smoke: every method, tiny sizes
 
 
@@ -48,6 +46,7 @@ def timed_methods(n_poses: int, repeat: int, clip_model: str, image_size: int, n
     the shipped set only (None: all)."""
     import numpy as np
 
+    from pose2clip.clip.options import ClipOptions
     from pose2clip.eval.evalset import load_eval_poses, load_texts, shipped_eval_set
     from pose2clip.eval.methods import METHOD_NAMES, MethodParts, build_method
     from pose2clip.eval.methods.clip import SharedClip
@@ -56,7 +55,6 @@ def timed_methods(n_poses: int, repeat: int, clip_model: str, image_size: int, n
     from pose2clip.eval.methods.sim import SimRenders
     from pose2clip.model.config import Pose2CLIPConfig
     from pose2clip.model.network import Pose2CLIP
-    from pose2clip.clip.options import ClipOptions
     from pose2clip.render.views import RenderSpec
 
     poses_file, texts_file = shipped_eval_set()
@@ -105,11 +103,15 @@ def timed_methods(n_poses: int, repeat: int, clip_model: str, image_size: int, n
 
 def report(result: dict) -> dict:
     """Per-entry and per-pose seconds and Pose2CLIP's speed-ups, printed as a table; returned as a dict."""
+    from pose2clip.eval.methods.registry import VlmRmSettings, method_specs
+
     p, t = result["poses"], result["texts"]
     seconds, text = result["seconds"], result["text_seconds"]
+    specs = method_specs()
+    render_methods = [n for n, s in specs.items() if s.render is not None]  # from the registry
 
     def text_share(name: str) -> float:
-        return text["robot"] if name in ("text_prompt", "vlm_rm") else text["texts"]
+        return text["robot"] if specs[name].robot_texts(VlmRmSettings()) else text["texts"]
 
     ours = seconds["pose2clip"]
     ours_pose_side = result["pose2clip_encode_seconds"]  # measured alone: Pose2CLIP.encode of the P poses
@@ -121,10 +123,10 @@ def report(result: dict) -> dict:
     for name, s in seconds.items():
         pose_side = ours_pose_side if name == "pose2clip" else max(s - text_share(name), 1e-9)
         row = {"matrix_s": s, "s_per_entry": s / (p * t), "s_per_pose": s / p, "pose_side_s": pose_side}
-        if name in RENDER_METHODS:
+        if name in render_methods:
             row["pose2clip_speedup"], row["pose2clip_speedup_pose_side"] = s / ours, pose_side / ours_pose_side
         rows[name] = row
-        up = f"{row['pose2clip_speedup']:12.0f}x {row['pose2clip_speedup_pose_side']:9.0f}x" if name in RENDER_METHODS else ""
+        up = f"{row['pose2clip_speedup']:12.0f}x {row['pose2clip_speedup_pose_side']:9.0f}x" if name in render_methods else ""
         print(f"{name:14s} {s:9.3f} {row['s_per_entry']:9.2e} {row['s_per_pose']:8.4f} {pose_side:12.4f} {up}")
     return rows
 

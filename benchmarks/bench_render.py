@@ -195,10 +195,10 @@ def main() -> None:
 
     import torch  # noqa: F401  (before GL: pose2clip.render loads triton first, see pose2clip/gl.py)
 
+    from pose2clip.clip.options import ClipOptions
     from pose2clip.formats.store import write_pose_store
     from pose2clip.render.encode import shared_encoder
     from pose2clip.render.machine import choose_layout, this_machine
-    from pose2clip.clip.options import ClipOptions
     from pose2clip.render.options import RenderOptions, resolve_options
     from pose2clip.render.views import RenderSpec, ViewRenderer
     from pose2clip.testing.generator import random_poses

@@ -16,15 +16,15 @@ import numpy as np
 import pytest
 
 from pose2clip.cli import main
-from pose2clip.testing.generator import random_poses
+from pose2clip.clip.options import ClipOptions
+from pose2clip.formats.shard_verify import verify_shards
 from pose2clip.formats.shards import iter_shards, read_index, write_index, write_shard
 from pose2clip.formats.store import write_pose_store
 from pose2clip.render.machine import resolve_autocast, this_machine
-from pose2clip.clip.options import ClipOptions
 from pose2clip.render.options import RenderError, RenderOptions, resolve_options
 from pose2clip.render.pipeline import render_pose_store
-from pose2clip.formats.shard_verify import verify_shards
 from pose2clip.render.views import RenderSpec
+from pose2clip.testing.generator import random_poses
 
 TINY = {
     "embed_dim": 32,

@@ -15,6 +15,9 @@ from pose2clip.checks import at_least
 #: The CLIP the GROVE reference code distilled from: every command's default.
 DEFAULT_MODEL = "ViT-B-32"
 DEFAULT_PRETRAINED = "laion2b_s34b_b79k"
+#: The default model's input size in pixels: what is rendered when no CLIP is at hand to ask
+#: (``tests/test_clip_factory.py`` checks it against open_clip's config of ``DEFAULT_MODEL``).
+DEFAULT_INPUT_SIZE = 224
 #: The weights tag of seeded random weights (smoke runs only).
 RANDOM = "random"
 AUTOCAST_DTYPES = ("auto", "none", "bf16", "fp16")
@@ -49,4 +52,4 @@ class ClipOptions:
             at_least(self, 1, "batch_size")
 
 
-__all__ = ["AUTOCAST_DTYPES", "ClipOptions", "DEFAULT_MODEL", "DEFAULT_PRETRAINED", "RANDOM"]
+__all__ = ["AUTOCAST_DTYPES", "ClipOptions", "DEFAULT_INPUT_SIZE", "DEFAULT_MODEL", "DEFAULT_PRETRAINED", "RANDOM"]

@@ -25,17 +25,16 @@ from tyro.conf import OmitArgPrefixes, Positional, arg
 from pose2clip.checks import at_least, within
 from pose2clip.cli_app import Command
 from pose2clip.clip.options import ClipOptions
-from pose2clip.eval.methods import SIM_METHODS, VlmRmSettings, parse_method_names
+from pose2clip.eval.methods.registry import VlmRmSettings, method_specs, methods_help, parse_method_names
 from pose2clip.render.views import RenderSpec
-
 
 
 @dataclass
 class EvalOptions:
     """Which methods, which CLIP, which renders, and how the scores are resampled."""
 
-    methods: str = "all"
-    """comma-separated methods of sim_render,image_prompt,text_prompt,vlm_rm,hq_render,pose2clip, or all"""
+    methods: Annotated[str, arg(help=methods_help())] = "all"
+    """comma-separated methods, or all (the help lists the registered ones)"""
     pose2clip: Annotated[str | None, arg(metavar="CKPT")] = None
     """Pose2CLIP checkpoint (a directory or a Hugging Face hub id) (without it, 'all' leaves pose2clip out)"""
     shards: Annotated[Path | None, arg(metavar="DIR")] = None
@@ -73,12 +72,17 @@ class EvalOptions:
         at_least(self, 1, "threads", optional=True)
 
     def method_names(self) -> tuple[str, ...]:
-        """The methods to run: ``methods`` parsed; ``all`` leaves out pose2clip when no checkpoint is given."""
+        """The methods to run: ``methods`` parsed; ``all`` leaves out the methods that need a checkpoint when
+        none is given."""
         names = parse_method_names(self.methods)
-        if self.methods.strip() == "all" and self.pose2clip is None:
-            return tuple(n for n in names if n != "pose2clip")
-        if "pose2clip" in names and self.pose2clip is None:
-            raise ValueError("--methods: method 'pose2clip' needs a checkpoint: pass --pose2clip CKPT")
+        if self.pose2clip is not None:
+            return names
+        specs = method_specs()
+        need = [n for n in names if "checkpoint" in specs[n].needs]
+        if self.methods.strip() == "all":
+            return tuple(n for n in names if n not in need)
+        if need:
+            raise ValueError(f"--methods: method {need[0]!r} needs a checkpoint: pass --pose2clip CKPT")
         return names
 
 
@@ -110,7 +114,9 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
 
     o = args.options
     names = o.method_names()
-    robot = "text_prompt" in names or ("vlm_rm" in names and o.vlm_rm_robot_goal)
+    vlm_rm = VlmRmSettings(o.vlm_rm_alpha, o.vlm_rm_baseline, o.vlm_rm_robot_goal)
+    specs = method_specs()
+    robot = any(specs[n].robot_texts(vlm_rm) for n in names)
     inputs = load_eval_inputs(args.poses, args.texts, args.ratings, out=args.out, overwrite=o.overwrite,
                               report_files=REPORT_FILES, robot_rewrite=robot, clip_model=o.clip.model,
                               extra_texts=[("--vlm-rm-baseline", o.vlm_rm_baseline)] if "vlm_rm" in names else [])
@@ -123,24 +129,25 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
     import torch
     from tqdm import tqdm
 
-    from pose2clip.eval.methods import MethodParts, build_method
+    from pose2clip.eval.bounds import chance_level, human_ceiling, normalized_score
     from pose2clip.eval.methods.clip import SharedClip
     from pose2clip.eval.methods.hq import HQRenders
+    from pose2clip.eval.methods.registry import MethodParts, build_method, probe_renders
     from pose2clip.eval.methods.sim import SimRenders
-    from pose2clip.eval.report import write_report
-    from pose2clip.eval.bounds import chance_level, human_ceiling, normalized_score
     from pose2clip.eval.rank_agreement import DEFAULT_RESAMPLES as RANK_RESAMPLES
     from pose2clip.eval.rank_agreement import rank_agreement
     from pose2clip.eval.ranking import rank_methods
+    from pose2clip.eval.report import write_report
     from pose2clip.eval.score import per_text_intervals, score_method
 
     if o.threads:
         torch.set_num_threads(o.threads)
-    sim = SimRenders(o.render.image_size, o.render.gl_platform, o.progress) if set(names) & set(SIM_METHODS) else None
-    hq = HQRenders(o.render, o.progress)  # its front views are the report's thumbnails
     clip = SharedClip(o.clip, o.progress)
-    parts = MethodParts(clip, sim, hq, o.pose2clip, o.shards, VlmRmSettings(o.vlm_rm_alpha, o.vlm_rm_baseline,
-                                                                             o.vlm_rm_robot_goal))
+    render = o.render.sized(clip.image.input_size[0])  # unset: the CLIP's input size
+    needs = {need for n in names for need in specs[n].needs}
+    sim = SimRenders(render.image_size, render.gl_platform, o.progress) if "sim" in needs else None
+    hq = HQRenders(render, o.progress)  # its front views are the report's thumbnails
+    parts = MethodParts(clip, sim, hq, o.pose2clip, o.shards, vlm_rm)
     matrices: dict[str, np.ndarray] = {}
     seconds: dict[str, float] = {}
     notes: list[str] = []
@@ -156,7 +163,7 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
             matrices[name], seconds[name] = matrix, time.perf_counter() - start
             notes += _method_notes(method, poses.ids)
         thumbnails = hq.images(poses.poses)[:, 0]
-        realism = _run_realism(probe, names, parts, poses.poses) if probe else None
+        realism = probe_renders(names, parts, poses.poses, probe) if probe else None
     finally:
         if sim is not None:
             sim.close()
@@ -177,7 +184,7 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
                                o.confidence) for n in names}
     run = {
         "methods": list(names), "clip": clip.provenance(), "pose2clip_checkpoint": o.pose2clip,
-        "render": asdict(o.render), "shards": None if o.shards is None else str(o.shards),
+        "render": asdict(render), "shards": None if o.shards is None else str(o.shards),
         "vlm_rm": asdict(parts.vlm_rm), "seconds": {n: round(s, 2) for n, s in seconds.items()},
         "poses": str(args.poses), "texts": str(args.texts), "ratings": str(args.ratings), "seed": o.clip.seed,
         "bootstrap_resamples": o.resamples, "notes": notes,
@@ -223,30 +230,6 @@ def _realism_probe():
     except ImportError as exc:
         raise RuntimeError(f"--realism: {exc}") from exc
     return probe_realism
-
-
-def _run_realism(probe, names, parts, poses) -> dict[str, Any]:
-    """The realism probe's figures for each render-based method's renders (probed once per distinct render)."""
-    from pose2clip.eval.methods.render_clip import ImagePromptClip
-    from pose2clip.eval.realism import rig_joints_2d
-
-    sim, hq = parts.sim, parts.hq
-    renders = {  # method -> (render kind, how to make (images, true 2-D joints))
-        "sim_render": ("sim", lambda: (sim.images(poses), sim.joints_2d(poses))),
-        "text_prompt": ("sim", lambda: (sim.images(poses), sim.joints_2d(poses))),
-        "vlm_rm": ("sim", lambda: (sim.images(poses), sim.joints_2d(poses))),
-        "image_prompt": ("circled", lambda: (ImagePromptClip(parts.clip, sim).images(poses), sim.joints_2d(poses))),
-        "hq_render": ("hq", lambda: (hq.images(poses), rig_joints_2d(poses, hq.spec.image_size))),
-    }
-    probed: dict[str, Any] = {}
-    out: dict[str, Any] = {}
-    for name in names:
-        if name in renders:
-            kind, make = renders[name]
-            if kind not in probed:
-                probed[kind] = probe(*make())
-            out[name] = probed[kind]
-    return out
 
 
 def _run(args: EvalArgs) -> int:

@@ -29,6 +29,7 @@ import numpy as np
 
 from pose2clip.eval.bounds import Ceiling, Chance
 from pose2clip.eval.figures import plot_forest, plot_matrices
+from pose2clip.eval.methods.registry import paper_scores
 from pose2clip.eval.rank_agreement import RankAgreement
 from pose2clip.eval.ranking import Ranking
 from pose2clip.eval.ratings import Agreement
@@ -39,9 +40,9 @@ from pose2clip.formats.atomic import write_text_atomic
 REPORT_FILES = ("report.md", "report.json", "matrices.png", "scores.csv", "scores.tex", "forest.png")
 """What :func:`write_report` writes, in :class:`ReportFiles`' order."""
 REPORT_SCHEMA = "pose2clip.eval.report/1"
-PAPER_SCORES = {"pose2clip": 0.48, "hq_render": 0.49, "sim_render": 0.37, "image_prompt": 0.38,
-                "text_prompt": 0.38, "vlm_rm": 0.36}
-"""The matrix scores GROVE (CVPR 2025) published for its six methods, on its own poses and raters."""
+PAPER_SCORES = paper_scores()
+"""The matrix scores GROVE (CVPR 2025) published for its six methods, on its own poses and raters (each
+method's ``MethodSpec.paper_score``)."""
 PAPER_SOURCE = "GROVE (CVPR 2025), published table: the paper's poses, texts and raters, not measured here"
 
 

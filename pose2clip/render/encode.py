@@ -12,9 +12,9 @@ from dataclasses import asdict
 
 import numpy as np
 
+from pose2clip.clip.options import ClipOptions
 from pose2clip.formats.canonical import POSE_FIELDS
 from pose2clip.formats.store import PoseStore
-from pose2clip.clip.options import ClipOptions
 from pose2clip.render.rig import VIEW_YAWS_DEG
 
 NUM_VIEWS = len(VIEW_YAWS_DEG)

@@ -25,7 +25,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -110,6 +110,7 @@ def render_pose_store(poses_path: str | os.PathLike, out_dir: str | os.PathLike,
     with PoseStore(poses_path) as store:  # a bad store fails before the encoder is built
         encoder = shared_encoder(options.clip)
         options = resolve_options(options, this_machine(), encoder.autocast, encoder.device)
+        options = replace(options, render=options.render.sized(encoder.input_size[0]))
         plan = plan_shards(store, options.limit, options.shard_size)
         attrs = _attrs(poses_path, store, options)
         index = _open_index(out_dir, attrs, plan)

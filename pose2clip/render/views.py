@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Annotated, Literal
 
 import numpy as np
 from tyro.conf import arg
 
 from pose2clip.checks import within
+from pose2clip.clip.options import DEFAULT_INPUT_SIZE
 from pose2clip.gl import SOFTWARE_GL
 from pose2clip.render import rig
 from pose2clip.render.bodies import BODY_NAMES, SMPLX_GENDERS, SMPLX_MODEL_TYPES, make_body
@@ -39,11 +40,20 @@ class RenderSpec:
     """renderer backend"""
     gl_platform: Annotated[Literal[SOFTWARE_GL], arg(aliases=("--gl",))] = "osmesa"
     """OpenGL platform for offscreen rendering"""
-    image_size: int = 224
-    """image width and height in pixels"""
+    image_size: int | None = None
+    """image width and height in pixels (None: the CLIP model's input size, 224 for ViT-B-32); CLIP gets
+    another size resized to its input size on the device, pixel for pixel as its own transform resizes"""
 
     def __post_init__(self) -> None:
-        within(self, "image_size", MIN_IMAGE_SIZE, MAX_IMAGE_SIZE)
+        if self.image_size is not None:
+            within(self, "image_size", MIN_IMAGE_SIZE, MAX_IMAGE_SIZE)
+
+    def sized(self, input_size: int | None = None) -> "RenderSpec":
+        """This spec with an unset ``image_size`` set to the CLIP model's ``input_size`` (None: the default
+        model's, ``DEFAULT_INPUT_SIZE``); a set one is kept."""
+        if self.image_size is not None:
+            return self
+        return replace(self, image_size=DEFAULT_INPUT_SIZE if input_size is None else int(input_size))
 
 
 class ViewRenderer:
@@ -52,7 +62,7 @@ class ViewRenderer:
     def __init__(self, spec: RenderSpec) -> None:
         if spec.renderer not in RENDERER_NAMES:
             raise ValueError(f"unknown renderer {spec.renderer!r}; expected one of {RENDERER_NAMES}")
-        self.spec = spec
+        self.spec = spec = spec.sized()
         self.body = make_body(spec.body, spec.body_model_dir, spec.body_model_type, spec.body_gender)
         if spec.renderer == "pyrender":
             from pose2clip.render.pyrender_backend import PyrenderRenderer
@@ -75,6 +85,7 @@ class ViewRenderer:
 
 def render_provenance(spec: RenderSpec) -> dict:
     """Body, renderer and rig settings for shard attributes (builds the body, so bad model files fail here)."""
+    spec = spec.sized()
     body = make_body(spec.body, spec.body_model_dir, spec.body_model_type, spec.body_gender)
     if spec.renderer == "pyrender":
         from pose2clip.render.pyrender_backend import backend_provenance
@@ -96,7 +107,7 @@ def init_worker(spec: RenderSpec) -> None:
 
         torch.set_num_threads(1)
     global _WORKER
-    if _WORKER is not None and _WORKER.spec == spec:
+    if _WORKER is not None and _WORKER.spec == spec.sized():
         return
     if _WORKER is not None:
         _WORKER.close()

@@ -18,12 +18,13 @@ class HQRenders:
     renders Pose2CLIP is trained on), cached per pose batch; the renderer is built on first use.
 
     Args:
-        spec: body, renderer, GL platform and image size (default: the mannequin through pyrender).
+        spec: body, renderer, GL platform and image size (default: the mannequin through pyrender; an unset
+            size is the default CLIP's input size: pass ``spec.sized(input size)`` for another CLIP's).
         progress: show a progress bar while rendering.
     """
 
     def __init__(self, spec: RenderSpec | None = None, progress: bool = False) -> None:
-        self.spec, self.progress = spec or RenderSpec(), progress
+        self.spec, self.progress = (spec or RenderSpec()).sized(), progress
         self._renderer = None
         self._cache: dict[str, np.ndarray] = {}
 

@@ -8,6 +8,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from pose2clip.eval.methods.clip import SharedClip
+from pose2clip.eval.methods.registry import MethodSpec
 
 
 class Pose2ClipMethod:
@@ -47,3 +48,9 @@ class Pose2ClipMethod:
     def similarity(self, poses: Mapping[str, np.ndarray], texts: Sequence[str]) -> np.ndarray:
         """Cosine (P, T) between the predicted pose features and the text features."""
         return self.model.similarity(poses, list(texts), text_tower=self.text_tower).cpu().numpy().astype(np.float32)
+
+
+METHODS = (
+    MethodSpec("pose2clip", 6, "a Pose2CLIP checkpoint (--pose2clip CKPT), no render",
+               lambda parts: Pose2ClipMethod(parts.checkpoint, parts.clip), ("checkpoint",), 0.48),
+)

@@ -17,6 +17,7 @@ from pose2clip.clip.factory import unit_rows
 from pose2clip.eval.methods.clip import SharedClip
 from pose2clip.eval.methods.hq import HQRenders, shard_features
 from pose2clip.eval.methods.prompts import ROBOT_SUBJECT, draw_red_circle, robot_prompt, vlm_rm_reward
+from pose2clip.eval.methods.registry import MethodParts, MethodSpec, VlmRmSettings
 from pose2clip.eval.methods.sim import SimRenders, pose_digest
 
 
@@ -138,3 +139,37 @@ class HQRenderClip:
     def similarity(self, poses: Mapping[str, np.ndarray], texts: Sequence[str]) -> np.ndarray:
         """Cosine (P, T) between the pooled render features and the text features."""
         return self.features(poses) @ self.clip.encode_texts(texts).T
+
+
+def _sim_images(parts: MethodParts, poses: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    return parts.sim.images(poses), parts.sim.joints_2d(poses)
+
+
+def _circled_images(parts: MethodParts, poses: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    return ImagePromptClip(parts.clip, parts.sim).images(poses), parts.sim.joints_2d(poses)
+
+
+def _hq_images(parts: MethodParts, poses: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    from pose2clip.eval.realism import rig_joints_2d
+
+    return parts.hq.images(poses), rig_joints_2d(poses, parts.hq.spec.image_size)
+
+
+def _vlm_rm(parts: MethodParts) -> VlmRm:
+    v = parts.vlm_rm or VlmRmSettings()
+    return VlmRm(parts.clip, parts.sim, v.alpha, v.baseline, v.robot_goal)
+
+
+METHODS = (
+    MethodSpec("sim_render", 1, "humanoid15 through MuJoCo's renderer, CLIP, five views mean-pooled",
+               lambda parts: SimRenderClip(parts.clip, parts.sim), ("sim",), 0.37, "sim", _sim_images),
+    MethodSpec("image_prompt", 2, "the same renders with a red circle around the figure",
+               lambda parts: ImagePromptClip(parts.clip, parts.sim), ("sim",), 0.38, "circled", _circled_images),
+    MethodSpec("text_prompt", 3, "the same renders, texts rewritten with a humanoid-robot subject",
+               lambda parts: TextPromptClip(parts.clip, parts.sim), ("sim",), 0.38, "sim", _sim_images,
+               robot_texts=lambda settings: True),
+    MethodSpec("vlm_rm", 4, "VLM-RM's goal-baseline projection on the same renders (--vlm-rm-*)",
+               _vlm_rm, ("sim",), 0.36, "sim", _sim_images, robot_texts=lambda settings: settings.robot_goal),
+    MethodSpec("hq_render", 5, "the render stage's five-view mannequin, CLIP, mean-pooled (or its --shards)",
+               lambda parts: HQRenderClip(parts.clip, parts.hq, parts.shards), ("hq",), 0.49, "hq", _hq_images),
+)
