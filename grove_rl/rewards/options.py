@@ -112,8 +112,9 @@ class RewardArgs:
     """--rv render: VLM-RM's baseline text ("a humanoid robot") for its goal-baseline projection (None: cosine)"""
     vlm_alpha: float = 0.5
     """--rv render: VLM-RM's projection strength alpha in [0, 1]"""
-    render_size: int = 224
-    """--rv render: pixels per side of each of the five views"""
+    render_size: int | None = None
+    """--rv render: pixels per side of each of the five views (None: the CLIP model's input size; CLIP gets another
+    size resized to its input size on the device, pixel for pixel as its own transform resizes)"""
     clip: Annotated[RenderRewardClip, arg(name="")] = field(
         default_factory=lambda: RenderRewardClip(autocast="none", batch_size=64))
     llm: str | None = None
@@ -146,7 +147,7 @@ class RewardArgs:
     def __post_init__(self) -> None:
         if not 0.0 <= self.vlm_alpha <= 1.0:
             raise ValueError(f"--vlm-alpha: expected a number in [0, 1], found {self.vlm_alpha!r}")
-        if self.render_size < 16:
+        if self.render_size is not None and self.render_size < 16:
             raise ValueError(f"--render-size: expected at least 16 pixels, found {self.render_size!r}")
         if self.save_poses_every < 0:
             raise ValueError(f"--save-poses-every: expected 0 (off) or a positive step count, found {self.save_poses_every}")

@@ -69,7 +69,7 @@ def _semantic_reward(args: RewardArgs, config: PPOConfig) -> RewardFn:
     from pose2clip.render.clip_encoder import ClipImageEncoder
 
     encoder = ClipImageEncoder.from_options(args.clip_options(config.seed))
-    kwargs = {"alpha": args.vlm_alpha, "image_size": args.render_size}
+    kwargs = {"alpha": args.vlm_alpha, "image_size": args.render_size or encoder.input_size[0]}
     if goal is not None:
         return RenderClipReward.from_goal_pose(config.env, goal, encoder, **kwargs)
     return RenderClipReward.from_instruction(config.env, args.instruction, encoder, baseline=args.vlm_baseline, **kwargs)

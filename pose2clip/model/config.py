@@ -8,6 +8,7 @@ import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from pose2clip.clip.options import DEFAULT_MODEL
 from pose2clip.formats.safetensors_io import CheckpointError
 from pose2clip.model.encodings import get_encoding
 
@@ -45,7 +46,7 @@ class Pose2CLIPConfig:
     activation: str = "gelu"
     input_mean: list[float] | None = None
     input_std: list[float] | None = None
-    clip_model: str = "ViT-B-32"
+    clip_model: str = DEFAULT_MODEL
     clip_pretrained: str = ""
     clip_random_seed: int | None = None
     target: str = "features_mean"
