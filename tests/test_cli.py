@@ -12,6 +12,7 @@ import typing
 from pathlib import Path
 
 import pytest
+import tyro
 
 from grove_rl import cli as grove_cli
 from grove_rl.ppo.config import PPOConfig
@@ -31,6 +32,8 @@ REQUIRED = {  # the least each command needs on its command line
 }
 #: Flags that apply only beside another: the companion is given with them.
 COMPANIONS = {"--physics-device": ["--physics", "warp"]}
+#: Flags whose unset default (None) has no number to step from, and a valid other value.
+OTHER_VALUES = {"--image-size": 96, "--render-size": 96}
 
 
 def parse(command: Command, argv: list[str], prog: str = "pose2clip") -> tuple[int, object]:
@@ -53,13 +56,16 @@ def help_text(name: str, capsys) -> str:
 # ---- flags come from the dataclasses --------------------------------------------------------
 
 def _leaves(cls: type, path: tuple[str, ...] = ()):
-    """(path, type, flag, metadata) of every non-dataclass field under ``cls``, the flag as tyro names it."""
+    """(path, type, flag, metadata) of every non-dataclass field under ``cls``, the flag as tyro names it
+    (a field tyro suppresses has no flag: grove train's CLIP seed is the run's --seed)."""
     hints = typing.get_type_hints(cls, include_extras=True)
     for f in dataclasses.fields(cls):
         hint = hints[f.name]
         inner, *meta = typing.get_args(hint) if typing.get_origin(hint) is typing.Annotated else (hint,)
         if dataclasses.is_dataclass(inner):
             yield from _leaves(inner, path + (f.name,))
+            continue
+        if tyro.conf.Suppress in meta:
             continue
         names = [m.name for m in meta if getattr(m, "name", None)]
         yield path + (f.name,), inner, "--" + (names[0] if names else f.name).replace("_", "-"), meta
@@ -108,6 +114,8 @@ def test_defaults_equal_the_dataclass_defaults_and_every_field_reaches_its_flag(
             continue
         current = _get(base, path)
         value, spelled = _other_value(hint, current)
+        if flag in OTHER_VALUES:
+            value, spelled = OTHER_VALUES[flag], [str(OTHER_VALUES[flag])]
         if hint is bool:
             flag = flag if value else "--no-" + flag[2:]
         code, parsed = parse(command, [*REQUIRED[name], *COMPANIONS.get(flag, []), flag, *spelled])
@@ -135,7 +143,9 @@ def test_nested_render_options_read_well(capsys):
     assert parsed.options.clip == ClipOptions(model="RN50", pretrained="random", seed=4)
     text = help_text("render", capsys)
     assert "--clip.model" not in text and "--render.body" not in text
-    assert "(default: laion2b_s34b_b79k)" in text and "(default: 224)" in text  # RenderOptions' own defaults
+    flat = " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())  # the help's words, wrapped lines joined
+    assert "(default: laion2b_s34b_b79k)" in flat  # RenderOptions' own defaults
+    assert "--image-size {None}|INT image width and height in pixels (None: the CLIP model's input size)" in flat
 
 
 def test_grove_train_flags_are_ppo_config_fields():

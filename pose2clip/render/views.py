@@ -41,8 +41,8 @@ class RenderSpec:
     gl_platform: Annotated[Literal[SOFTWARE_GL], arg(aliases=("--gl",))] = "osmesa"
     """OpenGL platform for offscreen rendering"""
     image_size: int | None = None
-    """image width and height in pixels (None: the CLIP model's input size, 224 for ViT-B-32); CLIP gets
-    another size resized to its input size on the device, pixel for pixel as its own transform resizes"""
+    """image width and height in pixels (None: the CLIP model's input size); CLIP gets another size resized
+    to its input size on the device, pixel for pixel as its own transform resizes"""
 
     def __post_init__(self) -> None:
         if self.image_size is not None:
