@@ -81,10 +81,10 @@ class ClipImageEncoder:
         self._copy_stream = torch.cuda.Stream(self.device) if self.cuda else None
 
     @classmethod
-    def from_options(cls, options: ClipOptions, clip=None) -> "ClipImageEncoder":
-        """The encoder ``options`` describe (on ``clip``, a :class:`LoadedClip`, when one is already built)."""
+    def from_options(cls, options: ClipOptions) -> "ClipImageEncoder":
+        """The encoder ``options`` describe."""
         return cls(options.model, options.pretrained, options.weights, options.device, options.autocast,
-                   options.batch_size, options.seed, clip)
+                   options.batch_size, options.seed)
 
     @property
     def input_size(self) -> tuple[int, int]:
