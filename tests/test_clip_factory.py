@@ -69,9 +69,10 @@ def test_encoder_input_of_any_square_size_is_the_models_own_transform(tiny_confi
     for size in (32, 48, 64, 200):
         images = np.random.default_rng(size).integers(0, 256, (4, size, size, 3), dtype=np.uint8)
         staged, _ = encoder._stage(images)
-        assert staged.dtype == torch.uint8  # pixels go to the device as they are, resized there
+        assert staged.dtype == torch.uint8 and staged.shape[1:] == (48, 48, 3)  # pixels, at the input size on a CPU
         own = torch.stack([encoder.preprocess(Image.fromarray(im)) for im in images])
         assert torch.equal(encoder.model_input(staged), own), size
+        assert torch.equal(encoder.model_input(torch.from_numpy(images)), own), size  # CUDA's way: resized as tensors
     wide = np.zeros((2, 40, 60, 3), np.uint8)  # not square: the model's transform, image by image
     assert encoder._stage(wide)[0].dtype == torch.float32 and encoder.encode(wide).shape == (2, 32)
 

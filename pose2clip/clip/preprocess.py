@@ -4,7 +4,7 @@ open_clip's transform for CLIP models is Resize(shortest side, bicubic) -> Cente
 ToTensor -> Normalize, image by image through PIL. :func:`standard_transform` recognises it;
 :func:`pil_bicubic_resize` is PIL's 8-bit bicubic resampling (``Image.resize(..., BICUBIC)``,
 Pillow's ``Resample.c``: separable, horizontal pass first, 22-bit fixed-point coefficients,
-each pass rounded and clipped to uint8) as torch tensor arithmetic on a batch, so square images
+each pass rounded and clipped to uint8) as the same int32 arithmetic on a torch batch, so square images
 of any size are resized on the device to exactly the pixels PIL gives, then scaled and
 normalised as ToTensor and Normalize do.
 """
@@ -68,7 +68,7 @@ def resample_taps(in_size: int, out_size: int) -> tuple[np.ndarray, np.ndarray]:
     support = 2.0 * filterscale
     ksize = int(math.ceil(support)) * 2 + 1
     index = np.zeros((out_size, ksize), np.int64)
-    weight = np.zeros((out_size, ksize), np.float64)
+    weight = np.zeros((out_size, ksize), np.int32)
     inverse = 1.0 / filterscale
     for xx in range(out_size):
         center = (xx + 0.5) * scale
@@ -87,25 +87,27 @@ def resample_taps(in_size: int, out_size: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _resample_axis(x, dim: int, out_size: int):
-    """One Pillow pass along ``dim`` of a float64 batch of integer pixels: rounded and clipped to 0..255.
+    """One Pillow pass along ``dim`` (1: rows, 2: columns) of an int32 batch (N, H, W, C) of pixels 0..255:
+    the fixed-point sum rounded (``+ 2**21``, then ``>> 22``: a floor, as C's arithmetic shift) and clipped.
 
-    Every partial sum is an integer below 2**53, so float64 is exact on any device.
+    The sums are Pillow's own int32 sums (below 2**31 by its choice of precision), exact on any device.
     """
     import torch
 
     index, weight = (torch.from_numpy(a).to(x.device) for a in resample_taps(x.shape[dim], out_size))
-    x = x.movedim(dim, -1)
-    acc = torch.full((*x.shape[:-1], out_size), float(1 << (PRECISION_BITS - 1)), dtype=torch.float64, device=x.device)
+    x = x.movedim(dim, 0).contiguous()  # the resampled axis outermost: each tap gathers whole contiguous blocks
+    acc = None
     for tap in range(index.shape[1]):
-        acc += x[..., index[:, tap]] * weight[:, tap]
-    return acc.div_(1 << PRECISION_BITS).floor_().clamp_(0, 255).movedim(-1, dim)
+        term = x.index_select(0, index[:, tap]).mul_(weight[:, tap].view(-1, 1, 1, 1))
+        acc = term.add_(1 << (PRECISION_BITS - 1)) if acc is None else acc.add_(term)
+    return acc.bitwise_right_shift_(PRECISION_BITS).clamp_(0, 255).movedim(0, dim)
 
 
 def pil_bicubic_resize(images, size: int):
     """Square uint8 images (N, S, S, C) as a tensor, resized to (N, size, size, C) uint8 exactly as PIL's bicubic."""
     import torch
 
-    x = images.to(torch.float64)
+    x = images.to(torch.int32)
     if x.shape[2] != size:
         x = _resample_axis(x, 2, size)
     if x.shape[1] != size:
