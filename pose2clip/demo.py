@@ -20,7 +20,7 @@ from tyro.conf import arg
 
 from pose2clip.checkout import find_in_checkout
 from pose2clip.cli_app import Command
-from pose2clip.clip.options import ClipOptions
+from pose2clip.clip.options import RANDOM, ClipOptions
 
 SAMPLE_MANIFEST = Path("datasets") / "manifests" / "sample.toml"
 """Where the sample manifest lies in a source checkout (the wheel does not carry datasets/)."""
@@ -44,7 +44,7 @@ class DemoOptions:
     """torch CPU threads of the training"""
     progress: bool = True
     """show progress bars"""
-    clip: ClipOptions = field(default_factory=lambda: ClipOptions(pretrained="random", autocast="auto"))
+    clip: ClipOptions = field(default_factory=lambda: ClipOptions(pretrained=RANDOM, autocast="auto"))
     """the CLIP image encoder (random weights by default: offline smoke run); --seed also seeds the fit"""
 
 

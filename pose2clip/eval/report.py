@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from pose2clip.clip.options import RANDOM
 from pose2clip.eval.bounds import Ceiling, Chance
 from pose2clip.eval.figures import plot_forest, plot_matrices
 from pose2clip.eval.methods.registry import paper_scores
@@ -321,7 +322,7 @@ def report_markdown(data: Mapping[str, Any], png_name: str = "matrices.png") -> 
     first = next(iter(methods.values()), None)
     lines = ["# Evaluation report", ""]
     clip = (data.get("run") or {}).get("clip") or {}
-    if clip.get("clip_pretrained") == "random":
+    if clip.get("clip_pretrained") == RANDOM:
         lines += [f"> **Warning: the CLIP weights are random** ({_cell(clip.get('clip_model', 'CLIP'))}, "
                   "--clip-pretrained random). Every score below is a smoke test of the pipeline: it says nothing "
                   "about CLIP, Pose2CLIP or the renders.", ""]
