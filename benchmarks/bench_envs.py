@@ -45,7 +45,8 @@ from grove_rl.envs import EMBODIMENTS
 from grove_rl.envs.batched import BatchedMujocoEnv
 from grove_rl.envs.physics import default_threads
 from grove_rl.factory import make_env, make_vector_env
-from grove_rl.ppo import PPOConfig, train
+from grove_rl.ppo import PPOConfig
+from grove_rl.runs.train import train_from_config
 
 BOUND_EMBODIMENTS = ("humanoid15", "humanoid15_held", "ant", "cartpole", "anymal_c", "humanoid_v5")
 GYMNASIUM_TWINS = {"ant": "Ant-v5", "cartpole": "InvertedPendulum-v5", "humanoid_v5": "Humanoid-v5"}
@@ -164,7 +165,7 @@ def bench_ppo(total_steps: int) -> tuple[float, float]:
     config = PPOConfig(env="ant", total_steps=total_steps, num_envs=64, num_steps=32, progress_bar=False)
     with tempfile.TemporaryDirectory() as run_dir:
         start = time.perf_counter()
-        result = train(config, Path(run_dir))
+        result = train_from_config(config, Path(run_dir))
         return time.perf_counter() - start, result.final_expert_return
 
 

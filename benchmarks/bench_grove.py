@@ -40,10 +40,10 @@ from bench_envs import machine  # noqa: E402  (one machine line for every grove 
 from smoke_clip import tiny_clip_config  # noqa: E402  (the --smoke run's CLIP)
 
 from grove_rl.ppo.config import PPOConfig  # noqa: E402
-from grove_rl.ppo.train import train  # noqa: E402
 from grove_rl.rewards.grove import GroveReward, LLMReward  # noqa: E402
 from grove_rl.rewards.semantic import Pose2ClipReward, RenderClipReward, load_goal_pose  # noqa: E402
 from grove_rl.runs.reward_setup import sandbox_compiler  # noqa: E402
+from grove_rl.runs.train import train_from_config  # noqa: E402
 from pose2clip.model.config import Pose2CLIPConfig  # noqa: E402
 from pose2clip.model.network import Pose2CLIP  # noqa: E402
 
@@ -68,7 +68,7 @@ def ppo_steps_per_second(reward, total_steps: int, num_envs: int, num_steps: int
                        checkpoint_every=10_000)
     with tempfile.TemporaryDirectory() as run:
         start = time.perf_counter()
-        result = train(config, Path(run), reward_fn=reward)
+        result = train_from_config(config, Path(run), reward_fn=reward)
         return result.global_step / (time.perf_counter() - start)
 
 

@@ -38,7 +38,8 @@ from grove_rl.envs.embodiments import get_embodiment
 from grove_rl.envs.physics import MujocoPhysics
 from grove_rl.envs.warp_physics import WarpPhysics, warp_available
 from grove_rl.factory import make_device_env, make_vector_env
-from grove_rl.ppo import PPOConfig, train
+from grove_rl.ppo import PPOConfig
+from grove_rl.runs.train import train_from_config
 
 EMBODIMENTS = ("humanoid15", "ant", "cartpole", "anymal_c")
 WORLDS = (64, 256, 1024, 4096, 16384)
@@ -158,7 +159,7 @@ def ppo_rate(name: str, total_steps: int, num_envs: int, physics: str, device: s
                        physics=physics, physics_device=device)
     with tempfile.TemporaryDirectory() as run_dir:
         start = time.perf_counter()
-        result = train(config, Path(run_dir))
+        result = train_from_config(config, Path(run_dir))
         return result.history[-1]["steps_per_s"], time.perf_counter() - start
 
 

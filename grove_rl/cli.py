@@ -80,8 +80,9 @@ def run_train(args: TrainArgs) -> int:
     """Train with PPO and print the run's headline figures."""
     import torch
 
+    from grove_rl.factory import make_train_env
     from grove_rl.ppo import train
-    from grove_rl.ppo.train import check_run_dir
+    from grove_rl.ppo.run_log import check_run_dir
     from grove_rl.runs.reward_setup import build_reward
 
     torch.set_num_threads(args.threads)
@@ -89,7 +90,11 @@ def run_train(args: TrainArgs) -> int:
     setup = build_reward(args.reward_args, args.config, args.out)
     for note in setup.notes:
         print(f"grove train: {note}")
-    result = train(args.config, args.out, reward_fn=setup.reward, overwrite=args.overwrite, callbacks=setup.callbacks)
+    env = make_train_env(args.config, setup.reward)
+    try:
+        result = train(env, args.config, args.out, overwrite=args.overwrite, callbacks=setup.callbacks)
+    finally:
+        env.close()
     print(f"{args.out}: {result.global_step} steps, reward distance {result.reward_distance:.3f}, "
           f"final expert return {result.final_expert_return:.2f}")
     return 0

@@ -1,5 +1,6 @@
-"""Building environments by name: ``make_vector_env("ant", num_envs=64)``, on either physics backend, and
-``make_device_env`` (MuJoCo Warp, every tensor on the device)."""
+"""Building environments by name: ``make_vector_env("ant", num_envs=64)``, on either physics backend,
+``make_device_env`` (MuJoCo Warp, every tensor on the device), and ``make_train_env`` (the one a ``PPOConfig``
+names, for :func:`grove_rl.ppo.train.train`)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from grove_rl.rewards.expert import get_task
 
 if TYPE_CHECKING:
     from grove_rl.envs.device_env import DeviceBatchedEnv
+    from grove_rl.ppo.config import PPOConfig
 
 
 def make_vector_env(
@@ -61,6 +63,17 @@ def make_device_env(
     physics = make_physics(body, num_envs, "warp", device)
     return DeviceBatchedEnv(body, num_envs, reward_fn=reward_fn or expert, expert_fn=expert,
                             max_episode_steps=max_episode_steps, physics=physics)
+
+
+def make_train_env(config: PPOConfig, reward_fn: RewardFn | None = None) -> BatchedMujocoEnv | DeviceBatchedEnv:
+    """The env ``config`` names for PPO, optimising ``reward_fn`` (``None``: the task's expert reward): with
+    ``physics="warp"`` the device loop's :func:`make_device_env` on ``physics_device``, else :func:`make_vector_env`
+    on C MuJoCo with ``nthread`` threads. The caller closes it."""
+    if config.physics == "warp":
+        return make_device_env(config.env, config.num_envs, config.task, reward_fn, config.max_episode_steps,
+                               config.physics_device)
+    return make_vector_env(config.env, config.num_envs, config.task, reward_fn, config.max_episode_steps,
+                           config.nthread)
 
 
 #: The physics backends: C MuJoCo (``mujoco.rollout`` on CPU threads) and MuJoCo Warp.

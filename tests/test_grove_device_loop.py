@@ -203,7 +203,7 @@ def test_the_device_rollout_makes_no_host_read(monkeypatch):
     falls and truncations: the physics is stepped every step and nothing is read on the host.
     The same counters see the numpy env's host reads (the instrument can fail)."""
     from grove_rl.ppo.agent import ActorCritic
-    from grove_rl.ppo.train import _collect_device
+    from grove_rl.ppo.rollout_device import DeviceCollector
 
     config = PPOConfig(env="cartpole", num_envs=8, num_steps=24, max_episode_steps=10, physics="warp",
                        physics_device="cpu", progress_bar=False)
@@ -213,11 +213,12 @@ def test_the_device_rollout_makes_no_host_read(monkeypatch):
     obs, _ = env.reset(seed=0)
     counter = _HostReads(monkeypatch)
     counter.active = True
-    rollout, figures, _ = _collect_device(env, agent, config, obs, torch.zeros(8))
+    collector = DeviceCollector(env, config)
+    rollout, _ = collector.collect(agent, obs, torch.zeros(8))
     counter.active = False
     assert counter.counts.get("WarpPhysics.step_device") == 24
     assert counter.reads() == {}, counter.reads()
-    episodes = figures.tolist()[2]
+    episodes = collector.figures()["episodes"]
     assert episodes >= 8  # falls and 10-step truncations happened inside the counted steps
     assert rollout.obs.shape == (24, 8, 4) and rollout.dones.sum() >= 8
     env.skip_idle_resets = True  # the CPU device's check whether a row ended: a truth test, seen
@@ -258,11 +259,11 @@ def test_device_env_errors():
 
 def test_device_ppo_is_seeded(tmp_path):
     """Two device-loop runs with one seed log the same figures."""
-    from grove_rl.ppo import train
+    from grove_rl.runs.train import train_from_config
 
     config = PPOConfig(env="cartpole", total_steps=512, num_envs=8, num_steps=32, seed=4, progress_bar=False,
                        physics="warp", physics_device="cpu")
-    runs = [train(config, tmp_path / str(i)).history for i in range(2)]
+    runs = [train_from_config(config, tmp_path / str(i)).history for i in range(2)]
     volatile = ("wall_s", "steps_per_s")
     strip = [[{k: v for k, v in row.items() if k not in volatile} for row in run] for run in runs]
     assert strip[0] == strip[1] and len(strip[0]) == 2
@@ -273,11 +274,11 @@ def test_device_ppo_is_seeded(tmp_path):
 def test_ppo_learns_to_keep_the_cartpole_upright_on_the_device_loop(tmp_path):
     """tests/test_grove_ppo.py's cart-pole learning test, on the device loop (Warp's CPU device): 13 s here
     with torch on one thread at load 2, 114 s with its two threads at load 5."""
-    from grove_rl.ppo import train
+    from grove_rl.runs.train import train_from_config
 
     config = PPOConfig(env="cartpole", total_steps=40_960, num_envs=16, num_steps=64, seed=1, progress_bar=False,
                        physics="warp", physics_device="cpu")
-    result = train(config, tmp_path)
+    result = train_from_config(config, tmp_path)
     returns = [row["episode_expert_return"] for row in result.history if row["episodes"]]
     assert np.mean(returns[:2]) < 100  # the untrained policy drops the pole quickly
     assert result.final_expert_return > 250  # out of 300

@@ -1,19 +1,33 @@
-"""PPO: normaliser, GAE, checkpoints, and learning cart-pole with the expert reward."""
+"""PPO: normaliser, GAE and losses, checkpoints, the env handed to train(), and learning cart-pole with the expert
+reward."""
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
+from grove_rl.envs.batched import BatchedMujocoEnv
+from grove_rl.envs.embodiments import get_embodiment
+from grove_rl.factory import make_train_env, make_vector_env
 from grove_rl.ppo import ActorCritic, PPOConfig, train
 from grove_rl.ppo.checkpoint import load_policy, save_policy
+from grove_rl.ppo.losses import (
+    clip_fraction,
+    clipped_policy_loss,
+    gae,
+    gaussian_kl,
+    mean_entropy,
+    normalize_advantages,
+    value_loss,
+)
 from grove_rl.ppo.metrics import reward_distance
 from grove_rl.ppo.normalizer import RunningNormalizer
-from grove_rl.ppo.train import _gae
+from grove_rl.runs.train import train_from_config
 
 torch.set_num_threads(1)
 
@@ -37,12 +51,62 @@ def test_gae_matches_a_hand_computation():
     dones = torch.tensor([[0.0], [0.0], [1.0]])  # obs[2] starts a new episode
     next_value, next_done = torch.tensor([2.0]), torch.tensor([0.0])
     gamma, lam = 0.9, 0.8
-    adv = _gae(rewards, values, dones, next_value, next_done, gamma, lam)
+    adv = gae(rewards, values, dones, next_value, next_done, gamma, lam)
     d2 = 3.0 + gamma * 2.0 - 1.5
     d1 = 2.0 - 1.0  # obs[2] is a new episode: no bootstrap across the boundary
     d0 = 1.0 + gamma * 1.0 - 0.5
     expected = [d0 + gamma * lam * d1, d1, d2]
     np.testing.assert_allclose(adv.squeeze(1).numpy(), expected, rtol=1e-6)
+
+
+def test_the_losses_match_hand_computations():
+    adv, ratio = torch.tensor([1.0, -2.0, 0.5]), torch.tensor([1.5, 0.5, 1.0])
+    # clip 0.2: A=1 r=1.5 -> max(-1.5, -1.2) = -1.2; A=-2 r=0.5 -> max(1.0, 1.6) = 1.6; A=0.5 r=1 -> -0.5
+    assert float(clipped_policy_loss(adv, ratio, 0.2)) == pytest.approx((-1.2 + 1.6 - 0.5) / 3)
+    assert float(clip_fraction(ratio, 0.2)) == pytest.approx(2 / 3)
+    assert float(value_loss(torch.tensor([1.0, 3.0]), torch.tensor([2.0, 1.0]))) == pytest.approx(0.5 * (1 + 4) / 2)
+    normed = normalize_advantages(torch.tensor([1.0, 2.0, 6.0]))
+    assert float(normed.mean()) == pytest.approx(0.0, abs=1e-6) and float(normed.std()) == pytest.approx(1.0, rel=1e-6)
+    mu, std = torch.tensor([[0.0, 1.0], [2.0, -1.0]]), torch.tensor([[1.0, 0.5], [2.0, 1.0]])
+    per_dim = 0.5 * torch.log(2 * math.pi * math.e * std**2)  # a Gaussian's entropy
+    Normal = torch.distributions.Normal
+    assert float(mean_entropy(Normal(mu, std))) == pytest.approx(float(per_dim.sum(-1).mean()))
+    mu2, std2 = mu + 0.3, std * 1.7
+    expected_kl = torch.distributions.kl_divergence(Normal(mu, std), Normal(mu2, std2))
+    assert float(gaussian_kl(mu, std, mu2, std2)) == pytest.approx(float(expected_kl.sum(-1).mean()), rel=1e-6)
+    assert float(gaussian_kl(mu, std, mu, std)) == pytest.approx(0.0, abs=1e-7)
+
+
+def test_train_runs_on_the_env_it_is_handed_and_leaves_it_open(tmp_path):
+    """The env handed in is trained on (the same log as the env the config names) and stays the caller's."""
+    config = PPOConfig(env="cartpole", total_steps=512, num_envs=8, num_steps=32, seed=3, progress_bar=False)
+    env = make_train_env(config)
+    handed = train(env, config, tmp_path / "handed").history
+    env.step(np.zeros((8, 1)))  # not closed by train()
+    env.close()
+    named = train_from_config(config, tmp_path / "named").history
+    volatile = ("wall_s", "steps_per_s")
+    assert [{k: v for k, v in row.items() if k not in volatile} for row in handed] == \
+        [{k: v for k, v in row.items() if k not in volatile} for row in named]
+    assert len(handed) == 2
+
+
+def test_train_refuses_an_env_its_config_does_not_describe(tmp_path):
+    env = make_vector_env("cartpole", 4, nthread=0)
+    base = PPOConfig(env="cartpole", total_steps=128, num_envs=4, num_steps=32, progress_bar=False)
+    for change, message in [({"num_envs": 8}, r"num_envs=4 \(the config says 8\)"),
+                            ({"env": "ant"}, r"env='cartpole' \(the config says 'ant'\)"),
+                            ({"physics": "warp"}, r"physics='mujoco' \(the config says 'warp'\)")]:
+        config = replace(base, **change)
+        with pytest.raises(ValueError, match=message):
+            train(env, config, tmp_path / "run")
+    env.close()
+    # built without the task's expert reward, the env would log another signal than the config's task
+    alive = BatchedMujocoEnv(get_embodiment("cartpole"), 4, reward_fn=lambda state, action: torch.ones(4), nthread=0)
+    with pytest.raises(ValueError, match="expert reward is not task 'keep_upright'"):
+        train(alive, base, tmp_path / "run")
+    alive.close()
+    assert not (tmp_path / "run").exists()  # refused before anything was written
 
 
 def test_checkpoint_round_trip_and_errors(tmp_path):
@@ -95,7 +159,9 @@ def test_config_rejects_bad_sizes():
 def test_ppo_learns_to_keep_the_cartpole_upright(tmp_path):
     """A learning test: the expert return of 300 steps upright is reached on a small budget."""
     config = PPOConfig(env="cartpole", total_steps=40_960, num_envs=16, num_steps=64, seed=1, progress_bar=False)
-    result = train(config, tmp_path)
+    env = make_train_env(config)
+    result = train(env, config, tmp_path)
+    env.close()
     returns = [row["episode_expert_return"] for row in result.history if row["episodes"]]
     assert np.mean(returns[:2]) < 100  # the untrained policy drops the pole quickly
     assert result.final_expert_return > 250  # out of 300
@@ -118,7 +184,7 @@ def test_a_custom_reward_hook_is_optimised_while_the_expert_is_logged(tmp_path):
         return torch.ones(state.pos.shape[0])
 
     config = PPOConfig(env="cartpole", total_steps=1024, num_envs=8, num_steps=64, progress_bar=False, reward="alive")
-    result = train(config, tmp_path, reward_fn=alive_bonus)
+    result = train_from_config(config, tmp_path, reward_fn=alive_bonus)
     assert calls and calls[0] == (8, 2, 3)
     row = result.history[-1]
     assert row["reward_per_step"] == pytest.approx(1.0)
@@ -128,7 +194,7 @@ def test_a_custom_reward_hook_is_optimised_while_the_expert_is_logged(tmp_path):
 @pytest.mark.heavy
 def test_ppo_makes_the_ant_run_forward(tmp_path):
     config = PPOConfig(env="ant", total_steps=100_000, seed=0, progress_bar=False)
-    result = train(config, tmp_path)
+    result = train_from_config(config, tmp_path)
     returns = [row["episode_expert_return"] for row in result.history if row["episodes"]]
     assert result.final_expert_return > np.mean(returns[:3]) + 15.0
 
@@ -136,7 +202,8 @@ def test_ppo_makes_the_ant_run_forward(tmp_path):
 def test_a_training_run_is_repeatable_under_its_seed(tmp_path):
     def run(name: str, seed: int) -> list[tuple[float, float]]:
         config = PPOConfig(env="cartpole", total_steps=1024, num_envs=8, num_steps=64, seed=seed, progress_bar=False)
-        return [(row["policy_loss"], row["expert_reward_per_step"]) for row in train(config, tmp_path / name).history]
+        history = train_from_config(config, tmp_path / name).history
+        return [(row["policy_loss"], row["expert_reward_per_step"]) for row in history]
 
     first = run("a", 5)
     assert run("b", 5) == first
@@ -147,7 +214,7 @@ def test_the_episode_length_in_use_sets_the_reward_distance_references(tmp_path)
     """150-step episodes: the expert returns are normalised by 150 steps' worth, not 300."""
     config = PPOConfig(env="cartpole", total_steps=1024, num_envs=8, num_steps=64, seed=2, progress_bar=False,
                        max_episode_steps=150)
-    result = train(config, tmp_path / "short")
+    result = train_from_config(config, tmp_path / "short")
     summary = json.loads((tmp_path / "short" / "summary.json").read_text())
     assert (summary["max_episode_steps"], summary["return_low"], summary["return_high"]) == (150, 0.0, 150.0)
     curve = [(row["global_step"], row["episode_expert_return"]) for row in result.history if row["episodes"]]
@@ -159,7 +226,7 @@ def test_the_episode_length_in_use_sets_the_reward_distance_references(tmp_path)
     # Left unset, the episode length is the embodiment's, and the run records it.
     default = PPOConfig(env="cartpole", total_steps=512, num_envs=8, num_steps=64, progress_bar=False)
     assert default.max_episode_steps is None
-    train(default, tmp_path / "default")
+    train_from_config(default, tmp_path / "default")
     summary = json.loads((tmp_path / "default" / "summary.json").read_text())
     assert (summary["max_episode_steps"], summary["return_high"]) == (300, 300.0)
     assert json.loads((tmp_path / "default" / "config.json").read_text())["max_episode_steps"] == 300

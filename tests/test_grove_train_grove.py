@@ -15,7 +15,7 @@ import torch
 from grove_rl.body_map import canonical_to_qpos, hinges
 from grove_rl.factory import make_vector_env
 from grove_rl.ppo.config import PPOConfig
-from grove_rl.ppo.train import train
+from grove_rl.runs.train import train_from_config
 from grove_rl.rewards.expert import arms_raised, crown_height
 from grove_rl.rewards.grove import TERM_NAMES, GroveReward, LLMReward
 from grove_rl.rewards.options import GroveOptions
@@ -142,7 +142,7 @@ def test_training_logs_every_term_and_saves_rollout_poses(tmp_path):
     recorder = RolloutPoseRecorder(tmp_path / "rollout_poses", every=4, flush_updates=2, prefix="t", fps=50.0)
     config = PPOConfig(env="humanoid15_held", reward="grove", total_steps=3 * 8 * 16, num_envs=8, num_steps=16,
                        progress_bar=False, max_episode_steps=20)
-    result = train(config, tmp_path, reward_fn=reward, callbacks=[recorder])
+    result = train_from_config(config, tmp_path, reward_fn=reward, callbacks=[recorder])
     rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
     assert len(rows) == 3 and set(TERM_NAMES) <= set(rows[0])
     for row, history in zip(rows, result.history):
@@ -334,7 +334,7 @@ def test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms(tmp_path):
 def test_ppo_makes_anymal_walk_sideways(tmp_path):
     """A learning test for ANYmal (about 50 s on 2 cores): its base's sideways speed goes from ~0 to ~1 m/s."""
     config = PPOConfig(env="anymal_c", task="walk_sideways", total_steps=200_000, seed=0, progress_bar=False)
-    result = train(config, tmp_path)
+    result = train_from_config(config, tmp_path)
     speeds = [row["expert_reward_per_step"] for row in result.history]
     assert np.mean(speeds[:3]) < 0.2  # m/s: the untrained policy barely moves sideways
     assert np.mean(speeds[-3:]) > 0.8  # measured: 1.17 m/s

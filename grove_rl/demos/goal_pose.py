@@ -31,11 +31,11 @@ import torch
 from grove_rl.body_map import hinge_angles_to_poses, hinges
 from grove_rl.ppo.agent import ActorCritic
 from grove_rl.ppo.config import PPOConfig
-from grove_rl.ppo.train import train
 from grove_rl.rewards.options import GroveOptions, RewardArgs
 from grove_rl.rewards.semantic import load_goal_pose
 from grove_rl.rollouts.pose_eval import GoalPose, rollout_pose_errors
 from grove_rl.runs.reward_setup import build_reward
+from grove_rl.runs.train import train_from_config
 from pose2clip.formats.canonical import PoseSequence
 
 
@@ -149,7 +149,7 @@ def run_goal_pose_demo(out: str | os.PathLike, demo: GoalPoseDemo | None = None,
     args = RewardArgs(goal_pose=demo.goal_pose, pose2clip=str(out / "pose2clip" / "best"),
                       weights=GroveOptions(action_cost=demo.action_cost))
     setup = build_reward(args, config, out / "run")
-    result = timed("ppo", lambda: train(config, out / "run", reward_fn=setup.reward, overwrite=True))
+    result = timed("ppo", lambda: train_from_config(config, out / "run", reward_fn=setup.reward, overwrite=True))
 
     goal = GoalPose(load_goal_pose(demo.goal_pose))
     from grove_rl.ppo.checkpoint import load_policy
