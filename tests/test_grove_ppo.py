@@ -79,10 +79,10 @@ def test_the_losses_match_hand_computations():
 
 def test_train_runs_on_the_env_it_is_handed_and_leaves_it_open(tmp_path):
     """The env handed in is trained on (the same log as the env the config names) and stays the caller's."""
-    config = PPOConfig(env="cartpole", total_steps=512, num_envs=8, num_steps=32, seed=3, progress_bar=False)
+    config = PPOConfig(env="cartpole", total_steps=128, num_envs=4, num_steps=16, seed=3, progress_bar=False)
     env = make_train_env(config)
     handed = train(env, config, tmp_path / "handed").history
-    env.step(np.zeros((8, 1)))  # not closed by train()
+    env.step(np.zeros((4, 1)))  # not closed by train()
     env.close()
     named = train_from_config(config, tmp_path / "named").history
     volatile = ("wall_s", "steps_per_s")

@@ -115,14 +115,11 @@ def train(env: BatchedMujocoEnv | DeviceBatchedEnv, config: PPOConfig, run_dir: 
     generator = torch.Generator(device=collector.device).manual_seed(config.seed)
     config = replace(config, max_episode_steps=env.max_episode_steps)  # the length in use, as saved
     reward_fn = env.reward_fn
-    return_low, return_high = task.return_bounds(env.max_episode_steps)
     widths = tuple(config.policy_widths or env.embodiment.policy_widths)
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     agent = ActorCritic(obs_dim, act_dim, widths, config.init_log_std).to(collector.device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate or env.embodiment.learning_rate, eps=1e-5)
-    setup = reward_fn.describe() if hasattr(reward_fn, "describe") else None
-    (run_dir / "config.json").write_text(json.dumps({**asdict(config), "task": task.name, "reward_setup": setup},
-                                                    indent=2))
+    _write_config(run_dir, config, task, reward_fn)
 
     batch = config.num_envs * config.num_steps
     num_updates = math.ceil(config.total_steps / batch)
@@ -167,17 +164,8 @@ def train(env: BatchedMujocoEnv | DeviceBatchedEnv, config: PPOConfig, run_dir: 
         _drain_events(reward_fn, log)
         bar.close()
         log.close()
-    llm = getattr(reward_fn, "llm", None)
-    if llm is not None:
-        (run_dir / "reward_code.py").write_text(llm.code)
-
     result = TrainResult(run_dir, global_step, log.history)
-    result.reward_distance = reward_distance(curve_steps, curve_returns, num_updates * batch, return_low, return_high)
-    result.final_expert_return = _mean(curve_returns[-max(1, len(curve_returns) // 10):])
-    if curve_steps:
-        plot_training_curve(run_dir / "curve.png", curve_steps, curve_returns, return_low, return_high,
-                            title=f"{config.env}: {task.description} (reward: {config.reward})")
-    _write_summary(run_dir, config, task, result, time.perf_counter() - start, return_low, return_high)
+    _finish(result, config, task, reward_fn, curve_steps, curve_returns, num_updates * batch, start)
     return result
 
 
@@ -190,12 +178,30 @@ def _drain_events(reward_fn: object, log: RunLog) -> None:
         tqdm.write(event_line(event), file=sys.stderr)
 
 
-def _write_summary(run_dir: Path, config: PPOConfig, task: ExpertTask, result: TrainResult, wall_s: float,
-                   return_low: float, return_high: float) -> None:
-    """``summary.json``: the run's figures, NaN written as null."""
+def _write_config(run_dir: Path, config: PPOConfig, task: ExpertTask, reward_fn: object) -> None:
+    """``config.json``: the arguments, the task and the reward hook's ``describe()`` (``reward_setup``)."""
+    setup = reward_fn.describe() if hasattr(reward_fn, "describe") else None
+    (run_dir / "config.json").write_text(json.dumps({**asdict(config), "task": task.name, "reward_setup": setup},
+                                                    indent=2))
+
+
+def _finish(result: TrainResult, config: PPOConfig, task: ExpertTask, reward_fn: object, curve_steps: list[float],
+            curve_returns: list[float], planned_steps: int, start: float) -> None:
+    """After the loop: the summary figures into ``result``; ``reward_code.py`` (an LLM reward's code in use),
+    ``curve.png`` (where an episode ended) and ``summary.json`` (NaN written as null) into the run directory."""
+    run_dir = result.run_dir
+    llm = getattr(reward_fn, "llm", None)
+    if llm is not None:
+        (run_dir / "reward_code.py").write_text(llm.code)
+    return_low, return_high = task.return_bounds(config.max_episode_steps)
+    result.reward_distance = reward_distance(curve_steps, curve_returns, planned_steps, return_low, return_high)
+    result.final_expert_return = _mean(curve_returns[-max(1, len(curve_returns) // 10):])
+    if curve_steps:
+        plot_training_curve(run_dir / "curve.png", curve_steps, curve_returns, return_low, return_high,
+                            title=f"{config.env}: {task.description} (reward: {config.reward})")
     summary = {
         "env": config.env, "task": task.name, "reward": config.reward, "global_step": result.global_step,
-        "wall_s": wall_s, "reward_distance": result.reward_distance,
+        "wall_s": time.perf_counter() - start, "reward_distance": result.reward_distance,
         "final_expert_return": result.final_expert_return,
         "max_episode_steps": config.max_episode_steps, "return_low": return_low, "return_high": return_high,
     }
