@@ -1,7 +1,7 @@
-"""What a rollout collector gives the PPO update, and the collector for each kind of env.
+"""What a rollout collector is and gives the PPO update: the buffer, the reward terms' means, the logged figures.
 
 A collector runs ``num_steps`` steps of every env with the current policy and keeps the buffer
-(:class:`Rollout`) on the env's device; ``grove_rl.ppo.train`` picks it by the env:
+(:class:`Rollout`) on the env's device; :func:`grove_rl.ppo.train.collector_for` picks it by the env:
 :class:`grove_rl.ppo.rollout_host.HostCollector` for a :class:`grove_rl.envs.batched.BatchedMujocoEnv`
 (numpy arrays, CPU tensors) and :class:`grove_rl.ppo.rollout_device.DeviceCollector` for a
 :class:`grove_rl.envs.device_env.DeviceBatchedEnv` (the device loop: torch tensors, no host copy per step).
