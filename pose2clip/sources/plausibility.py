@@ -8,16 +8,19 @@ canonicalisation) against the source's own joint positions (the file's forward k
   joints, per frame; the bones from the pelvis to the hips and from spine3 to the collars are
   replaced by the hip line and the shoulder line (where a rig puts those joints is its own
   geometry: level with the root in the classic Biovision rig, 60 degrees off SMPL's, before
-  it in CMU's). Aimed bones are laid exactly along the source; the others (pelvis to spine1,
-  the two lines) carry the skeletons' rest-geometry difference, a few degrees in rigs that
-  import right, far more when the pelvis or chest is turned wrong. Every bone's mean must stay
-  within ``MAX_BONE_DEG`` and, with a full map, the mean within ``MAX_MEAN_BONE_DEG``.
+  it in CMU's); the trunk (pelvis to the top mapped trunk joint) is added. Aimed bones are laid
+  exactly along the source; the others (pelvis to spine1, the two lines, the trunk) carry the
+  skeletons' rest-geometry difference, a few degrees in rigs that import right, far more when
+  the pelvis or chest is turned wrong. Every bone's mean must stay within ``MAX_BONE_DEG`` and,
+  with a full map, the mean within ``MAX_MEAN_BONE_DEG``; pelvis to spine1 is mostly where the
+  rig puts its root below the lumbar joint (``REST_BONES``: out of the mean, a limit of its own).
 - **upright**: in the frames where the source's trunk (pelvis to the top mapped trunk joint)
-  is within 45 degrees of vertical, SMPL's must be too.
+  is within 25 degrees of vertical, SMPL's must be within 45 (the margin: rigs put the root
+  joint in other places on the trunk, 14 degrees off SMPL's in an old MakeHuman rig).
 - **left is left**: from the source alone, the joints the map calls left must lie on the body's
   left: ``(up x forward) . (left - right) > 0`` on average over the motion, forward from the
-  feet (ankle to toe) or, without toes, the knees' bend, for the hips and for the shoulders. A map with left and right swapped fails here (the bones' directions
-  can still agree: the body then faces backwards with its knees bent the wrong way).
+  feet (ankle to toe, where the toe leaves the shin's line) or else the knees' bend, for the hips
+  and for the shoulders. A map with left and right swapped fails here (the bones' directions can still agree: the body then faces backwards with its knees bent the wrong way).
 
 ``check`` returns the measures and the failed tests' reasons; the loaders refuse a sequence that
 fails (``keep_implausible=True`` keeps it, and the build report counts it).
@@ -33,8 +36,14 @@ from pose2clip.sources.joint_maps import BODY_JOINTS
 MAX_MEAN_BONE_DEG = 10.0  # mean over bones and frames, once MIN_BONES_FOR_MEAN bones are checked
 MIN_BONES_FOR_MEAN = 8  # with fewer (a partial map) the rest-geometry difference of one bone would decide
 MAX_BONE_DEG = 40.0  # mean over frames of the worst bone or line (CMU pelvis->spine1: 25.4, its rest geometry)
+# Bones whose direction is mostly the rig's own geometry: where the root joint sits below the first spine joint
+# (CMU: 25 degrees from SMPL's, old MakeHuman rigs: 53, their root sits behind and below the lumbar joint); kept
+# out of the mean, with a limit of their own that a pelvis turned a quarter turn still exceeds.
+REST_BONES = {"pelvis->spine1": 70.0}
 MIN_UPRIGHT_SHARE = 0.9
 UPRIGHT_DEG = 45.0
+UPRIGHT_MARGIN_DEG = 20.0  # the source counts as upright within UPRIGHT_DEG less this (rigs' trunks differ)
+MIN_FOOT_TURN_DEG = 35.0  # a toe joint nearer the shin's line than this shows no forward
 MIN_SEGMENT = 0.02  # share of the source's body size below which a segment has no direction
 J = {name: i for i, name in enumerate(BODY_JOINTS)}
 # Bones whose direction says where a rig puts its hip and collar joints (level with the root in
@@ -52,18 +61,36 @@ def _trunk_top(index: dict[int, int]) -> int | None:
     return next((J[n] for n in ("neck", "spine3", "head", "spine2") if J[n] in index), None)
 
 
-def forward(positions: np.ndarray, index: dict[int, int]) -> np.ndarray | None:
-    """Per-frame vectors (T, 3) pointing the body's way: ankle to toe, else the knees' bend; None unmapped.
+def legs_forward(positions: np.ndarray, legs: list[tuple[int, int, int, int | None]]) -> np.ndarray | None:
+    """Per-frame vectors (T, 3) pointing the body's way from its legs ``(hip, knee, ankle, toe or None)``.
 
-    A bent knee points forward of the hip-to-ankle line (a straight one adds nothing).
+    Ankle to toe where every leg has a toe joint that leaves the shin's line (some rigs' last leg
+    joint, a "fore foot", hangs straight below the ankle: its small sideways part says nothing);
+    else the knees' bend: a bent knee points forward of the hip-to-ankle line (a straight one adds
+    nothing). None without legs.
     """
+    if not legs:
+        return None
+
+    def angle(a: np.ndarray, b: np.ndarray) -> float:
+        return float(_angles(a, b).mean())
+
+    if all(toe is not None and angle(positions[:, toe] - positions[:, ankle],
+                                     positions[:, ankle] - positions[:, knee]) > MIN_FOOT_TURN_DEG
+           for _, knee, ankle, toe in legs):
+        return sum(positions[:, toe] - positions[:, ankle] for _, _, ankle, toe in legs)
+    return sum(positions[:, knee] - (positions[:, hip] + positions[:, ankle]) / 2 for hip, knee, ankle, _ in legs)
+
+
+def forward(positions: np.ndarray, index: dict[int, int]) -> np.ndarray | None:
+    """Per-frame vectors (T, 3) pointing the body's way (``legs_forward`` of the mapped legs); None unmapped."""
     legs = [{part: J[f"{side}_{part}"] for part in ("hip", "knee", "ankle", "foot")} for side in ("left", "right")]
-    if all(leg["ankle"] in index and leg["foot"] in index for leg in legs):
-        return sum(positions[:, index[leg["foot"]]] - positions[:, index[leg["ankle"]]] for leg in legs)
-    if all(leg[k] in index for leg in legs for k in ("hip", "knee", "ankle")):
-        return sum(positions[:, index[leg["knee"]]]
-                   - (positions[:, index[leg["hip"]]] + positions[:, index[leg["ankle"]]]) / 2 for leg in legs)
-    return None
+    if not all(leg[k] in index for leg in legs for k in ("hip", "knee", "ankle")):
+        if all(leg["ankle"] in index and leg["foot"] in index for leg in legs):  # feet without knees
+            return sum(positions[:, index[leg["foot"]]] - positions[:, index[leg["ankle"]]] for leg in legs)
+        return None
+    return legs_forward(positions, [(index[leg["hip"]], index[leg["knee"]], index[leg["ankle"]],
+                                     index.get(leg["foot"])) for leg in legs])
 
 
 def left_right(positions: np.ndarray, index: dict[int, int]) -> dict[str, str]:
@@ -100,6 +127,9 @@ def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray,
     size = np.linalg.norm(positions[:, list(index.values())].std(axis=1), axis=-1).mean() + 1e-12
     pairs = [(SMPL_PARENTS[c], c) for c in range(1, len(BODY_JOINTS)) if c not in BRANCHES]
     pairs += [(J[f"right_{part}"], J[f"left_{part}"]) for part in ("hip", "shoulder")]
+    top = _trunk_top(index)
+    if top is not None and top != J["spine1"]:
+        pairs.append((J["pelvis"], top))  # the trunk: where the root sits on it barely turns it
     errors = {}
     for p, c in pairs:
         if c not in index or p not in index or np.linalg.norm(offsets[c]) < 1e-6:
@@ -111,19 +141,22 @@ def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray,
     report: dict = {"bones_checked": len(errors)}
     problems = []
     if errors:
-        worst = max(errors, key=errors.get)
-        report |= {"mean_bone_error_deg": round(float(np.mean(list(errors.values()))), 2),
+        counted = {bone: e for bone, e in errors.items() if bone not in REST_BONES}
+        worst = max(counted or errors, key=errors.get)
+        report |= {"mean_bone_error_deg": round(float(np.mean(list((counted or errors).values()))), 2),
                    "worst_bone": worst, "worst_bone_error_deg": round(errors[worst], 2)}
         if len(errors) >= MIN_BONES_FOR_MEAN and report["mean_bone_error_deg"] > MAX_MEAN_BONE_DEG:
             problems.append(f"SMPL's bones are a mean {report['mean_bone_error_deg']:.1f} degrees off the file's "
                             f"(at most {MAX_MEAN_BONE_DEG:g} allowed)")
-        if errors[worst] > MAX_BONE_DEG:
-            problems.append(f"bone {worst} is a mean {errors[worst]:.1f} degrees off the file's "
-                            f"(at most {MAX_BONE_DEG:g} allowed)")
+        for bone, error in errors.items():
+            limit = REST_BONES.get(bone, MAX_BONE_DEG)
+            if error > limit:
+                problems.append(f"bone {bone} is a mean {error:.1f} degrees off the file's (at most {limit:g} allowed)")
     top = _trunk_top(index)
     if top is not None:
         vertical = np.array([0.0, 1.0, 0.0])
-        source_upright = _angles(positions[:, index[top]] - positions[:, index[0]], vertical) < UPRIGHT_DEG
+        source_upright = (_angles(positions[:, index[top]] - positions[:, index[0]], vertical)
+                          < UPRIGHT_DEG - UPRIGHT_MARGIN_DEG)
         smpl_upright = _angles(smpl[:, top] - smpl[:, 0], vertical) < UPRIGHT_DEG
         share = float(smpl_upright[source_upright].mean()) if source_upright.any() else 1.0
         report["upright_share"] = round(share, 4)

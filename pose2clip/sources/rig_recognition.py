@@ -34,6 +34,7 @@ import re
 import numpy as np
 
 from pose2clip.formats.errors import PoseDataError
+from pose2clip.sources import plausibility
 from pose2clip.sources.joint_maps import JointMap, available_maps, check_map_format, load_joint_map
 from pose2clip.sources.retarget import SkeletonMotion, missing_joints, resolve_joints
 
@@ -45,6 +46,9 @@ ARM = {"left_shoulder": 0.20, "left_elbow": 0.61}  # from the collar
 ARM_WITHOUT_COLLAR = {"left_shoulder": 0.0, "left_elbow": 0.51}
 SPINE = {"spine1": 0.18, "spine2": 0.385, "spine3": 0.48, "neck": 0.744}
 SKIP_COST = 0.25  # share of a chain: leaving a target unmapped costs this much
+HUB_SHARE = 0.1  # a joint this short (share of the body) between the pelvis and the legs is a hub
+APART_SHARE = 0.02  # two limbs' joints nearer than this share of a limb's reach sit together
+SIDEWAYS_COS = 0.5  # a collar's bone goes within 60 degrees of the line across the shoulders
 END_NAME = re.compile(r"(_end$|end$|nub$|top$|tip$|_end_|site$)", re.IGNORECASE)
 PELVIS_NAME = re.compile(r"(pelvis|hips?$)", re.IGNORECASE)
 HEAD_NAME = re.compile(r"head$", re.IGNORECASE)
@@ -89,14 +93,19 @@ class Skeleton:
             stack.extend(self.children[j])
         return out
 
+    def depth(self, i: int) -> int:
+        """How many joints lie above ``i``."""
+        return 0 if self.parents[i] < 0 else 1 + self.depth(self.parents[i])
+
     def branch_reach(self, c: int) -> float:
         return self.length[c] + self.reach[c]
 
     def path_down(self, start: int, stop_at_branch: bool = False) -> list[int]:
         """From ``start`` along the child of largest reach to a leaf, or (``stop_at_branch``) to the hand.
 
-        The hand is the first joint where two or more branches of some length (fingers) leave,
-        each short beside the way come so far; twist and helper joints (no reach) do not count.
+        The hand is the first joint where two branches of some length leave, each short beside the way
+        come so far, or three or more (fingers), all but the longest short; twist and helper joints
+        (no reach) do not count.
         """
         path = [start]
         while True:
@@ -105,8 +114,11 @@ class Skeleton:
                 return path
             if stop_at_branch and len(path) > 1:
                 come = sum(self.length[j] for j in path[1:])
-                long = [c for c in real if self.branch_reach(c) > 0.02 * self.size]
-                if len(long) >= 2 and max(self.branch_reach(c) for c in long) < 0.5 * come:
+                reaches = sorted((self.branch_reach(c) for c in real if self.branch_reach(c) > 0.02 * self.size),
+                                 reverse=True)
+                # two branches both short beside the way come, or three or more (fingers) of which all but the
+                # longest (a thumb that starts back at the wrist) are
+                if len(reaches) >= 2 and reaches[0 if len(reaches) == 2 else 1] < 0.5 * come:
                     return path
             path.append(max(real, key=self.branch_reach))
 
@@ -133,6 +145,32 @@ def _pair(skeleton: Skeleton, parent: int, minimum: float) -> tuple[int, int] | 
             if ratio > 0.8 and ratio * min(ra, rb) > score:
                 best, score = (a, b), ratio * min(ra, rb)
     return best
+
+
+def _apart(skeleton: Skeleton, pair: tuple[int, int], limb: str) -> tuple[int, int]:
+    """Where two limbs start: the first joints down them that no longer sit together (legs) or whose bones go
+    sideways (arms).
+
+    CMU's ``LHipJoint`` and ``RHipJoint`` lie on the root, old MakeHuman rigs' ``__UpLeg_L``/``__UpLeg_R`` on
+    the midline: the hips are the joints below them. A collar starts on the midline (CMU's ``lclavicle``) and
+    goes sideways; MakeHuman's ``__Clavicle_L`` sits there too but its bone goes down and back to
+    ``Clavicle_L``, the collar.
+    """
+    pos = skeleton.motion.positions
+    a, b = pair
+    reach = min(skeleton.branch_reach(a), skeleton.branch_reach(b))
+    while (np.median(np.linalg.norm(pos[:, a] - pos[:, b], axis=-1)) < APART_SHARE * reach
+           and skeleton.children[a] and skeleton.children[b]):
+        ca, cb = (max(skeleton.children[j], key=skeleton.branch_reach) for j in (a, b))
+        if limb == "arm":
+            across = pos[:, ca] - pos[:, cb]
+            bone = pos[:, ca] - pos[:, a]
+            sideways = np.abs(np.sum(across * bone, -1)) / np.maximum(
+                np.linalg.norm(across, axis=-1) * np.linalg.norm(bone, axis=-1), 1e-12)
+            if np.median(sideways) > SIDEWAYS_COS:
+                break
+        a, b = ca, cb
+    return a, b
 
 
 def _ordered_match(shares: np.ndarray, targets: dict[str, float], first: int = 1) -> dict[str, int]:
@@ -189,19 +227,29 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
             why + f"; the file has {list(motion.names)}",
         )
 
-    pelvis, legs = None, None
-    for i in range(len(sk.names)):  # parents come first: the first fit is the nearest the root
+    pelvis, legs, hub = None, None, None
+    for i in sorted(range(len(sk.names)), key=sk.depth):  # the first fit nearest the root
         pair = _pair(sk, i, 0.2 * sk.size)
-        others = [c for c in sk.children[i] if pair and c not in pair and sk.branch_reach(c) > 0.3 * sk.size]
-        if pair and others:
-            pelvis, legs = i, pair
+        if not pair:
+            continue
+        top, others = i, [c for c in sk.children[i] if c not in pair and sk.branch_reach(c) > 0.3 * sk.size]
+        p = sk.parents[i]
+        if not others and p >= 0 and sk.length[i] < HUB_SHARE * sk.size:
+            # the legs hang off a short "hips" joint whose sibling is the spine (old MakeHuman rigs: Root > Hips, Spine1)
+            top, others = p, [c for c in sk.children[p] if c != i and sk.branch_reach(c) > 0.3 * sk.size]
+        reach = min(map(sk.branch_reach, pair))
+        arms_above = any(_pair(sk, j, 0.5 * reach) for c in others for j in sk.descendants(c))
+        if others and arms_above:  # a pair with no arm pair above it is the arms (or a tail and wings)
+            pelvis, legs, hub = top, pair, (i if top != i else None)
             break
     if pelvis is None:
-        raise refuse("no joint where two legs and a spine branch")
-    spine_root = max((c for c in sk.children[pelvis] if c not in legs), key=sk.branch_reach)
+        raise refuse("no joint where two legs and a spine branch, with two arms further up the spine")
+    spine_root = max((c for c in sk.children[pelvis] if c not in legs and c != hub), key=sk.branch_reach)
     named = [a for a in (sk.parents[pelvis], sk.parents[sk.parents[pelvis]] if sk.parents[pelvis] >= 0 else -1)
              if a >= 0 and PELVIS_NAME.search(sk.short(a))]
     driver = named[0] if named and not PELVIS_NAME.search(sk.short(pelvis)) else pelvis
+    if hub is not None:  # the joint the legs hang off turns the hips: SMPL's pelvis follows it
+        driver = hub
     leg_reach = min(sk.branch_reach(c) for c in legs)
     arms, arm_parent = None, None
     for j in sorted(sk.descendants(spine_root)):
@@ -217,7 +265,7 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
         head = min(heads, key=lambda j: len(sk.path_between(pelvis, j)))
     else:
         head = max(rest, key=lambda j: sum(sk.length[k] for k in sk.path_between(spine_root, j)))
-    spine_path = sk.path_between(driver, head)
+    spine_path = sk.path_between(pelvis if hub is not None else driver, head)
     if arm_parent not in spine_path:
         raise refuse("the arms do not leave the pelvis-to-head chain")
 
@@ -226,11 +274,7 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
     joints |= {name: spine_path[k] for name, k in found.items()}
     chains = {}
     for limb, targets, roots in (("leg", LEG, legs), ("arm", ARM, arms)):
-        for root in roots:
-            start = root
-            if limb == "leg":  # the hip: the first joint away from the pelvis (CMU's LHipJoint sits on it)
-                while sk.length[start] < 0.02 * sk.size and sk.children[start]:
-                    start = max(sk.children[start], key=sk.branch_reach)
+        for root, start in zip(roots, _apart(sk, roots, limb)):
             path = sk.path_down(start, stop_at_branch=limb == "arm")
             if limb == "arm" and len(path) < 4:  # no clavicle: the branch starts at the upper arm
                 chains[root] = (path, _ordered_match(sk.shares(path)[:-1], ARM_WITHOUT_COLLAR, first=0))
@@ -239,14 +283,15 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
             else:
                 chains[root] = (path, _ordered_match(sk.shares(path), targets))
     pos = motion.positions
-    ahead = np.zeros((len(motion), 3))
-    for root in legs:  # ankle to toe, else the knee's bend (forward of the hip-to-ankle line)
+    leg_joints = []  # (hip, knee, ankle, toe or None) per leg
+    for root in legs:
         path, found = chains[root]
-        if "left_ankle" in found and "left_foot" in found:
-            ahead += pos[:, path[found["left_foot"]]] - pos[:, path[found["left_ankle"]]]
-        elif "left_knee" in found and "left_ankle" in found:
-            hip, knee, ankle = path[0], path[found["left_knee"]], path[found["left_ankle"]]
-            ahead += pos[:, knee] - (pos[:, hip] + pos[:, ankle]) / 2
+        if "left_knee" in found and "left_ankle" in found:
+            leg_joints.append((path[0], path[found["left_knee"]], path[found["left_ankle"]],
+                               path[found["left_foot"]] if "left_foot" in found else None))
+    ahead = plausibility.legs_forward(pos, leg_joints) if len(leg_joints) == 2 else None
+    if ahead is None:
+        ahead = np.zeros((len(motion), 3))
     top = joints.get("neck", head)
     sides = "motion"
     order = {}
