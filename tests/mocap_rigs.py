@@ -90,13 +90,13 @@ def walking_motion(frames: int = 24) -> tuple[np.ndarray, dict[str, np.ndarray]]
     return root, local
 
 
-def world_pose(root: np.ndarray, local: dict[str, np.ndarray], extra=()) -> tuple[dict, dict]:
+def world_pose(root: np.ndarray, local: dict[str, np.ndarray], extra=(), omit=()) -> tuple[dict, dict]:
     """World rotations and positions (cm, y-up) of the T-pose rig posed by local rotations.
 
     ``extra``: joints ``(name, parent, offset)`` added to the skeleton (fingers, props, twist
     joints); they keep their rest rotation.
     """
-    names, parent, offset = extended(extra)
+    names, parent, offset = extended(extra, omit)
     rotations, positions = {}, {}
     for n in names:
         p = parent[n]
@@ -108,13 +108,14 @@ def world_pose(root: np.ndarray, local: dict[str, np.ndarray], extra=()) -> tupl
     return rotations, positions
 
 
-def extended(extra=()) -> tuple[list[str], dict, dict]:
+def extended(extra=(), omit=()) -> tuple[list[str], dict, dict]:
     """The skeleton's names (parents first), parents and offsets with extra joints added.
 
     An extra entry naming an existing joint moves it under another parent (3ds Max Biped hangs
-    the thighs off ``Bip01 Spine``).
+    the thighs off ``Bip01 Spine``). ``omit``: joints left out (a joint that never turns, its children
+    moved by ``extra``; a toe the rig has none of).
     """
-    parent = dict(PARENT) | {e[0]: e[1] for e in extra}
+    parent = {n: p for n, p in (dict(PARENT) | {e[0]: e[1] for e in extra}).items() if n not in omit}
     offset = dict(OFFSET) | {e[0]: np.array(e[2], float) for e in extra}
     return depth_first(parent=parent), parent, offset
 
@@ -140,23 +141,28 @@ def bind_frames(kind: str, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, keyword_case=str,
-             frames_declared=None, seed=0, six_channels=False, top_root=None, extra=()) -> str:
+             frames_declared=None, seed=0, six_channels=False, top_root=None, extra=(), order="ZXY", omit=(),
+             ends=None) -> str:
     """The BVH text of the motion under a rig convention (see the module docstring).
 
     ``six_channels``: every joint carries position channels (holding its offset), as the Bandai
-    Namco rigs do; ``top_root``: the name of an extra root joint above the hips (``joint_Root``).
+    Namco rigs do (``"zeros"``: holding zeros, as MakeHuman's exports do); ``top_root``: the name of an extra root joint above the hips (``joint_Root``);
+    ``order``: the rotation channels' order (``"YXZ"``: Perception Neuron); ``omit`` (see ``extended``);
+    ``ends``: End Site offsets (cm, T-pose) of joints that end a chain.
     """
+    end_sites = END_SITE | (ends or {})
     names = names or {}
     a = bind_frames(bind, seed)
-    all_names, parent, offsets = extended(extra)
+    all_names, parent, offsets = extended(extra, omit)
     for e in extra:
         if e[0] not in a:
             a[e[0]] = a[e[1]]
-    rotations, positions = world_pose(root, local, extra)
+    rotations, positions = world_pose(root, local, extra, omit)
     w = {n: world @ rotations[n] @ a[n] @ world.T for n in all_names}
     lines = [keyword_case("HIERARCHY")]
 
-    six = "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
+    rotation_channels = " ".join(f"{axis}rotation" for axis in order)
+    six = f"6 Xposition Yposition Zposition {rotation_channels}"
 
     def offset_of(n: str) -> np.ndarray:
         p = parent[n]
@@ -167,7 +173,7 @@ def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, 
         p = parent[n]
         offset = offset_of(n)
         kind = keyword_case("ROOT") if p is None and top_root is None else keyword_case("JOINT")
-        channels = six if p is None or six_channels else "3 Zrotation Xrotation Yrotation"
+        channels = six if p is None or six_channels else f"3 {rotation_channels}"
         lines.extend([f"{pad}{kind} {names.get(n, n)}", f"{pad}{{",
                       f"{pad}  {keyword_case('OFFSET')} {offset[0]:.6f} {offset[1]:.6f} {offset[2]:.6f}",
                       f"{pad}  {keyword_case('CHANNELS')} {channels}"])
@@ -175,7 +181,7 @@ def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, 
         for c in children:
             block(c, depth + 1)
         if not children:
-            end = world @ a[n].T @ np.array(END_SITE.get(n, (0, 5, 0)), float) * scale
+            end = world @ a[n].T @ np.array(end_sites.get(n, (0, 5, 0)), float) * scale
             lines.extend([f"{pad}  {keyword_case('End Site')}", f"{pad}  {{",
                           f"{pad}    {keyword_case('OFFSET')} {end[0]:.6f} {end[1]:.6f} {end[2]:.6f}", f"{pad}  }}"])
         lines.append(f"{pad}}}")
@@ -189,19 +195,21 @@ def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, 
         block("Hips", 0)
     count = len(root) if frames_declared is None else frames_declared
     lines += [keyword_case("MOTION"), f"{keyword_case('Frames')}: {count}", f"{keyword_case('Frame Time')}: 0.033333"]
-    order = depth_first(parent=parent)
+    listed = depth_first(parent=parent)
     for k in range(len(root)):
         values = [0.0] * 6 if top_root else []
-        for n in order:
+        for n in listed:
             p = parent[n]
             rel = w[n][k] if p is None else w[p][k].T @ w[n][k]
             if p is None:
                 values += list(world @ positions[n][k] * scale)
+            elif six_channels == "zeros":  # MakeHuman's exporter: changes to the OFFSET, none
+                values += [0.0, 0.0, 0.0]
             elif six_channels:
                 values += list(offset_of(n))
             with warnings.catch_warnings():  # gimbal lock: any split of the angles is the same rotation
                 warnings.simplefilter("ignore", UserWarning)
-                values += list(Rotation.from_matrix(rel).as_euler("ZXY", degrees=True))
+                values += list(Rotation.from_matrix(rel).as_euler(order, degrees=True))
         lines.append(" ".join(f"{v:.6f}" for v in values))
     return "\n".join(lines) + "\n"
 

@@ -99,7 +99,11 @@ def bvh_fk(path: Path) -> tuple[list[str], np.ndarray, float]:
         for k, c in enumerate(chans):
             axis, kind = c[0].upper(), c[1:].lower()
             if kind == "position":
-                offset[:, "XYZ".index(axis)] = vals[:, k]
+                k_axis = "XYZ".index(axis)
+                if parents[j] >= 0 and np.abs(vals[:, k]).max() < 1e-3 < np.linalg.norm(offsets[j]):
+                    offset[:, k_axis] += vals[:, k]  # zeros below the root (MakeHuman): changes to the OFFSET
+                else:
+                    offset[:, k_axis] = vals[:, k]
             else:
                 order += axis
                 angles.append(vals[:, k])

@@ -8,7 +8,8 @@ Forward kinematics: a joint's rotation relative to its parent is the product of 
 channels in the order they are listed (``Zrotation Xrotation Yrotation`` gives
 ``Rz @ Rx @ Ry``, each about the joint's own axes, in degrees); a joint sits at its parent's
 position plus the parent's world rotation applied to its offset; a joint with position
-channels uses them in place of its offset (the root's usual case). End Sites become leaf
+channels uses them in place of its offset (the root's usual case), unless they stay near zero
+below the root while its offset does not (MakeHuman's exports: then they add to it). End Sites become leaf
 joints named ``<parent>_end``. Lengths are in the file's unit (scaled by ``length_scale``
 to metres; canonical poses do not depend on it).
 """
@@ -244,7 +245,11 @@ def bvh_forward_kinematics(bvh: BvhFile, length_scale: float = 1.0) -> SkeletonM
         offset = np.broadcast_to(joint.offset, (t, 3)).copy()
         pos_cols = [k for k, c in enumerate(joint.channels) if c.endswith("position")]
         if pos_cols:
-            offset[:, ["XYZ".index(joint.channels[k][0]) for k in pos_cols]] = values[:, pos_cols]
+            axes = ["XYZ".index(joint.channels[k][0]) for k in pos_cols]
+            if joint.parent >= 0 and _holds_changes(values[:, pos_cols], joint.offset[axes]):
+                offset[:, axes] += values[:, pos_cols]
+            else:
+                offset[:, axes] = values[:, pos_cols]
         if joint.parent < 0:
             positions[:, i], rotations[:, i], rest[i] = offset, local, joint.offset
         else:
@@ -257,6 +262,18 @@ def bvh_forward_kinematics(bvh: BvhFile, length_scale: float = 1.0) -> SkeletonM
     return SkeletonMotion(
         names, parents, rest * length_scale, positions * length_scale, rotations, frame_rate(bvh.frame_time), bvh.path
     )
+
+
+def _holds_changes(values: np.ndarray, offset: np.ndarray) -> bool:
+    """Whether a joint's position channels hold changes to its OFFSET rather than its position.
+
+    Position channels below the root mean the joint's position in its parent's frame (MotionBuilder
+    and the Bandai Namco rigs write the offset there); MakeHuman's exporter writes zeros there
+    (Blender reads them as a change to the rest position). Channels that stay near zero while the
+    OFFSET is not are read as changes.
+    """
+    size = np.linalg.norm(offset)
+    return bool(size > 0 and np.median(np.linalg.norm(values, axis=-1)) < 0.1 * size)
 
 
 def frame_rate(frame_time: float) -> float:

@@ -45,6 +45,8 @@ TOE_SHARE = 0.25  # a leg chain whose last bone is longer than this share of it 
 ARM = {"left_shoulder": 0.20, "left_elbow": 0.61}  # from the collar
 ARM_WITHOUT_COLLAR = {"left_shoulder": 0.0, "left_elbow": 0.51}
 SPINE = {"spine1": 0.18, "spine2": 0.385, "spine3": 0.48, "neck": 0.744}
+SPINE_TO_NECK = {name: share / SPINE["neck"] for name, share in SPINE.items() if name != "neck"}
+MIN_NECK_SHARE = 0.6  # the joint above the collars' is the neck when this far up the pelvis-to-head chain
 SKIP_COST = 0.25  # share of a chain: leaving a target unmapped costs this much
 HUB_SHARE = 0.1  # a joint this short (share of the body) between the pelvis and the legs is a hub
 APART_SHARE = 0.02  # two limbs' joints nearer than this share of a limb's reach sit together
@@ -114,8 +116,8 @@ class Skeleton:
                 return path
             if stop_at_branch and len(path) > 1:
                 come = sum(self.length[j] for j in path[1:])
-                reaches = sorted((self.branch_reach(c) for c in real if self.branch_reach(c) > 0.02 * self.size),
-                                 reverse=True)
+                reaches = sorted((self.branch_reach(c) for c in self.children[path[-1]]  # end joints count here
+                                  if self.branch_reach(c) > 0.02 * self.size), reverse=True)
                 # two branches both short beside the way come, or three or more (fingers) of which all but the
                 # longest (a thumb that starts back at the wrist) are
                 if len(reaches) >= 2 and reaches[0 if len(reaches) == 2 else 1] < 0.5 * come:
@@ -270,7 +272,21 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
         raise refuse("the arms do not leave the pelvis-to-head chain")
 
     joints: dict[str, int] = {"pelvis": driver, "head": head}
-    found = _ordered_match(sk.shares(spine_path)[:-1], SPINE)
+    pos = motion.positions
+    shares = sk.shares(spine_path)
+    # SMPL's collars and neck both leave spine3: spine3 is where the collars leave (the joint they hang off,
+    # or, as in ASF where a joint is its bone's start, the sibling that starts where they do), the neck above
+    spine3 = spine_path.index(arm_parent)
+    if spine3 + 1 < len(spine_path) and all(
+            np.median(np.linalg.norm(pos[:, a] - pos[:, spine_path[spine3 + 1]], axis=-1)) < APART_SHARE * leg_reach
+            for a in arms):
+        spine3 += 1
+    neck = spine3 + 1
+    if neck + 1 < len(spine_path) and shares[neck] >= MIN_NECK_SHARE:
+        joints |= {"neck": spine_path[neck], "spine3": spine_path[spine3]}
+        found = _ordered_match(shares[:spine3] / shares[neck], {k: SPINE_TO_NECK[k] for k in ("spine1", "spine2")})
+    else:
+        found = _ordered_match(shares[:-1], SPINE)
     joints |= {name: spine_path[k] for name, k in found.items()}
     chains = {}
     for limb, targets, roots in (("leg", LEG, legs), ("arm", ARM, arms)):
@@ -282,7 +298,6 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
                 chains[root] = (path, _ordered_match(sk.shares(path), LEG_WITHOUT_TOE))  # the chain ends at the ankle
             else:
                 chains[root] = (path, _ordered_match(sk.shares(path), targets))
-    pos = motion.positions
     leg_joints = []  # (hip, knee, ankle, toe or None) per leg
     for root in legs:
         path, found = chains[root]
