@@ -152,6 +152,34 @@ def test_the_gate_refuses_a_pelvis_rolled_as_in_the_bandai_failure(tmp_path):
     assert any("pelvis->" in p for p in problems), problems
 
 
+@pytest.mark.parametrize("joint, degrees", [("left_elbow", 90), ("right_hip", -100)])
+def test_the_gate_refuses_a_limb_turned_about_its_own_bone(tmp_path, joint, degrees):
+    # A forearm rolled or a thigh turned in keeps every bone's direction: only the hinge shows it.
+    from pose2clip.skeleton import rest_joints, rest_offsets
+
+    path = tmp_path / "walk.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL))
+    motion = bvh_forward_kinematics(read_bvh(path), 0.01)
+    jmap = load_joint_map("mixamo")
+    index = resolve_joints(motion, jmap)
+    root_orient, body_pose, transl = retarget(motion, jmap)
+    right = plausibility.check(motion.positions, index, root_orient, body_pose, transl)
+    assert right["problems"] == [] and max(right["hinge_twist_deg"].values()) < 35, right["hinge_twist_deg"]
+    child = {"left_elbow": "left_wrist", "right_hip": "right_knee"}[joint]
+    bone = rest_offsets(rest_joints())[rigs_index(child) + 1]
+    twist = Rotation.from_rotvec(np.radians(degrees) * bone / np.linalg.norm(bone))
+    body = body_pose.copy()
+    body[:, rigs_index(joint)] = (Rotation.from_rotvec(body_pose[:, rigs_index(joint)]) * twist).as_rotvec()
+    if joint == "right_hip":  # the knee keeps its world rotation: only the thigh is turned
+        knee = rigs_index("right_knee")
+        body[:, knee] = (twist.inv() * Rotation.from_rotvec(body_pose[:, knee])).as_rotvec()
+    gate = plausibility.check(motion.positions, index, root_orient, body, transl)
+    assert gate["mean_bone_error_deg"] == pytest.approx(right["mean_bone_error_deg"], abs=0.01)  # directions agree
+    name = joint.replace("_", " ")
+    assert any(f"SMPL's {name} is turned" in p for p in gate["problems"]), gate["problems"]
+    assert gate["hinge_twist_deg"][joint] == pytest.approx(abs(degrees), abs=20)
+
+
 def test_a_map_for_asf_is_refused_for_bvh(tmp_path):
     path = tmp_path / "walk.bvh"
     path.write_text(rigs.rig_text(ROOT, LOCAL))

@@ -17,6 +17,11 @@ canonicalisation) against the source's own joint positions (the file's forward k
 - **upright**: in the frames where the source's trunk (pelvis to the top mapped trunk joint)
   is within 25 degrees of vertical, SMPL's must be within 45 (the margin: rigs put the root
   joint in other places on the trunk, 14 degrees off SMPL's in an old MakeHuman rig).
+- **twist**: bone directions cannot show a limb turned about its own axis (a forearm rolled, a
+  thigh turned in); a hinge can: per hip, knee, shoulder and elbow, SMPL's knee or elbow bend axis
+  (its world rotation applied to ``rest_geometry``'s normals) must lie within ``MAX_TWIST_DEG`` of
+  the normal of the bend the file shows, in the frames where the limb is bent (``hinge_twists``).
+  Heads, hands and feet have no such hinge: their twist is not checked.
 - **left is left**: from the source alone, the joints the map calls left must lie on the body's
   left: ``(up x forward) . (left - right) > 0`` on average over the motion, forward from the
   feet (ankle to toe, where the toe leaves the shin's line) or else the knees' bend, for the hips
@@ -32,6 +37,7 @@ import numpy as np
 
 from pose2clip.skeleton import SMPL_PARENTS, forward_kinematics, rest_joints, rest_offsets
 from pose2clip.sources.joint_maps import BODY_JOINTS
+from pose2clip.sources.rest_geometry import ELBOW_NORMAL, KNEE_NORMAL
 
 MAX_MEAN_BONE_DEG = 10.0  # mean over bones and frames, once MIN_BONES_FOR_MEAN bones are checked
 MIN_BONES_FOR_MEAN = 8  # with fewer (a partial map) the rest-geometry difference of one bone would decide
@@ -44,6 +50,11 @@ MIN_UPRIGHT_SHARE = 0.9
 UPRIGHT_DEG = 45.0
 UPRIGHT_MARGIN_DEG = 20.0  # the source counts as upright within UPRIGHT_DEG less this (rigs' trunks differ)
 MIN_FOOT_TURN_DEG = 35.0  # a toe joint nearer the shin's line than this shows no forward
+# A hip, knee, shoulder or elbow turned about its bone from the file's bend (hinge_twists): right imports of 34
+# real files measured 0.9-32 degrees (SMPL's elbow axis is 30 degrees off a T-posed Mixamo rig's).
+MAX_TWIST_DEG = 60.0
+MIN_BEND_DEG = 20.0  # a limb bent less than this shows no hinge axis
+MIN_BENT_FRAMES = 3
 MIN_SEGMENT = 0.02  # share of the source's body size below which a segment has no direction
 J = {name: i for i, name in enumerate(BODY_JOINTS)}
 # Bones whose direction says where a rig puts its hip and collar joints (level with the root in
@@ -59,6 +70,36 @@ def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _trunk_top(index: dict[int, int]) -> int | None:
     return next((J[n] for n in ("neck", "spine3", "head", "spine2") if J[n] in index), None)
+
+
+def hinge_twists(positions: np.ndarray, index: dict[int, int], smpl_rotations: np.ndarray) -> dict[str, float]:
+    """Per limb joint (hips, knees, shoulders, elbows), how far SMPL's hinge axis is turned about the bone from the bend
+    the file shows: the median angle (degrees) between the joint's world rotation applied to SMPL's bend normal
+    (``rest_geometry.KNEE_NORMAL``, ``ELBOW_NORMAL``) and the normal of the source's bend (upper x lower segment),
+    over the frames where the limb is bent by ``MIN_BEND_DEG`` or more; joints of limbs never bent are left out.
+
+    Bone directions cannot show a limb turned about its own axis (a forearm rolled, a thigh turned in); the
+    hinge can: a knee or elbow bends about one axis of its frame.
+    """
+    out = {}
+    for side in ("left", "right"):
+        for (upper, middle, lower), normal in (((f"{side}_hip", f"{side}_knee", f"{side}_ankle"), KNEE_NORMAL[side]),
+                                               ((f"{side}_shoulder", f"{side}_elbow", f"{side}_wrist"),
+                                                ELBOW_NORMAL[side])):
+            if any(J[n] not in index for n in (upper, middle, lower)):
+                continue
+            a = positions[:, index[J[middle]]] - positions[:, index[J[upper]]]
+            b = positions[:, index[J[lower]]] - positions[:, index[J[middle]]]
+            bend = np.cross(a, b)
+            sine = np.linalg.norm(bend, axis=-1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1),
+                                                              1e-12)
+            bent = sine > np.sin(np.radians(MIN_BEND_DEG))
+            if bent.sum() < MIN_BENT_FRAMES:
+                continue
+            for joint in (upper, middle):
+                axis = smpl_rotations[bent, J[joint]] @ normal
+                out[joint] = round(float(np.median(_angles(axis, bend[bent]))), 2)  # a knee locked back flips
+    return out
 
 
 def legs_forward(positions: np.ndarray, legs: list[tuple[int, int, int, int | None]]) -> np.ndarray | None:
@@ -122,7 +163,7 @@ def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray,
         index: the source joint of each mapped SMPL joint.
         root_orient, body_pose, transl: the retargeted SMPL sequence in the same world.
     """
-    smpl, _ = forward_kinematics(root_orient, body_pose, transl)
+    smpl, smpl_rotations = forward_kinematics(root_orient, body_pose, transl)
     offsets = rest_offsets(rest_joints())
     size = np.linalg.norm(positions[:, list(index.values())].std(axis=1), axis=-1).mean() + 1e-12
     pairs = [(SMPL_PARENTS[c], c) for c in range(1, len(BODY_JOINTS)) if c not in BRANCHES]
@@ -163,6 +204,12 @@ def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray,
         report["source_upright_share"] = round(float(source_upright.mean()), 4)
         if share < MIN_UPRIGHT_SHARE:
             problems.append(f"SMPL stands upright in {share:.0%} of the frames where the file's figure does")
+    twists = hinge_twists(positions, index, smpl_rotations)
+    report["hinge_twist_deg"] = twists
+    for joint, twist in twists.items():
+        if twist > MAX_TWIST_DEG:
+            problems.append(f"SMPL's {joint.replace('_', ' ')} is turned {twist:.0f} degrees about its bone "
+                            f"from the bend the file shows (at most {MAX_TWIST_DEG:g} allowed)")
     sides = left_right(positions, index)
     report["left_right"] = sides
     for pair, verdict in sides.items():

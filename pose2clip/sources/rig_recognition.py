@@ -388,6 +388,11 @@ _SMPL_ROLE = {"pelvis": "pelvis", "spine1": "spine", "spine2": "spine", "spine3"
               "head": "head"}
 
 
+# Words two conventions give two roles: a sided "hip" (Biovision: the thigh's joint; "Hips" alone: the
+# pelvis) and "shoulder" (Mixamo: the collar; Biovision and SFU: the upper arm's joint).
+_EITHER = {("pelvis", "hip"), ("collar", "shoulder")}
+
+
 def _words(name: str) -> list[str]:
     name = re.split(r"[:|]", name)[-1]
     name = re.sub(r"([a-z0-9])([A-Z])", r"\1 \2", name)
@@ -415,6 +420,8 @@ def name_check(joints: dict[str, str]) -> dict:
         side, role = name_says(name)
         want_side, _, part = smpl.partition("_") if "_" in smpl else (None, "", smpl)
         want_role = _SMPL_ROLE.get(smpl, part)
+        if (role, want_role) in _EITHER and side is not None:
+            role = want_role  # Biovision's LeftHip is the thigh's joint, its LeftShoulder the upper arm's
         if role is None and side is None:
             silent += 1
         elif (role not in (None, want_role)) or (side not in (None, want_side)):
