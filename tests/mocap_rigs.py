@@ -226,11 +226,12 @@ def source_positions(root, local, world=np.eye(3)) -> dict[str, np.ndarray]:
     return {n: positions[n] @ world.T for n in NAMES}
 
 
-def smpl_bone_error_deg(seq, positions: dict[str, np.ndarray], world=np.eye(3)) -> float:
+def smpl_bone_error_deg(seq, positions: dict[str, np.ndarray], world=np.eye(3), lines: bool = False) -> float:
     """Mean angle (degrees) between SMPL's bones and the source's, after the heading canonicalisation removed.
 
     Both are compared in the y-up world; the heading is found per frame as the turn about the
-    vertical that best aligns the two sets of bone vectors.
+    vertical that best aligns the two sets of bone vectors. ``lines``: the hip and shoulder lines
+    (right to left) are compared too (a pelvis or chest turned about the spine shows there).
     """
     from pose2clip.skeleton import SMPL_JOINT_NAMES, SMPL_PARENTS, forward_kinematics
 
@@ -240,6 +241,8 @@ def smpl_bone_error_deg(seq, positions: dict[str, np.ndarray], world=np.eye(3)) 
     bones = [(SMPL_JOINT_NAMES[SMPL_PARENTS[c]], SMPL_JOINT_NAMES[c]) for c in range(1, 22)]
     bones = [(p, c) for p, c in bones if np.linalg.norm(OFFSET[SMPL_OF[c]]) > 0 and
              not (PARENT[SMPL_OF[c]] != SMPL_OF[p])]  # one-bone links: the same segment in both skeletons
+    if lines:
+        bones += [("right_hip", "left_hip"), ("right_shoulder", "left_shoulder")]
     a = np.stack([smpl[:, SMPL_JOINT_NAMES.index(c)] - smpl[:, SMPL_JOINT_NAMES.index(p)] for p, c in bones], 1)
     b = np.stack([src[SMPL_OF[c]] - src[SMPL_OF[p]] for p, c in bones], 1)
     a /= np.linalg.norm(a, axis=-1, keepdims=True)

@@ -10,6 +10,7 @@ channels. Every import is compared with the file's own forward kinematics (``moc
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 import mocap_rigs as rigs
 from pose2clip.sources.bvh import bvh_forward_kinematics, load_bvh, read_bvh
@@ -117,7 +118,7 @@ def test_a_toe_straight_below_the_ankle_does_not_swap_left_and_right(tmp_path, r
     assert report["plausibility"]["left_right"] == {"hips": "ok", "shoulders": "ok"}
 
 
-def test_old_makehuman_legs_off_a_hips_joint_beside_the_spine(tmp_path, reference):
+def test_old_makehuman_legs_off_a_hips_joint_beside_the_spine(tmp_path):
     # MakeHuman's older rig: Root > Spine1.. and Root > Hips > __UpLeg_L > UpLeg_L; __Clavicle_L on the
     # midline under the chest, Clavicle_L the collar; z-up, decimetres.
     extra = [("LegHub", "Hips", (0, -2, 0)), ("HelperL", "LegHub", (0, -3, -1)), ("HelperR", "LegHub", (0, -3, -1)),
@@ -131,13 +132,25 @@ def test_old_makehuman_legs_off_a_hips_joint_beside_the_spine(tmp_path, referenc
                    "LeftHand": "Hand_{S}", "Neck": "Neck", "Head": "Head"})
     names |= {"HelperL": "__UpLeg_L", "HelperR": "__UpLeg_R", "CollarHelperL": "__Clavicle_L",
               "CollarHelperR": "__Clavicle_R"}
-    report, error, _ = imported(tmp_path, "makehuman_old", names=names, extra=extra, world=rigs.Y_UP_TO_Z_UP,
-                                scale=0.1)
+    # the Hips joint turns the legs apart from the spine (a public one-frame pose holds it 24 degrees turned)
+    local = LOCAL | {"LegHub": Rotation.from_euler("y", 25 + 10 * np.sin(np.linspace(0, 2 * np.pi, len(ROOT)))[:, None],
+                                                   degrees=True).as_matrix()}
+    path = tmp_path / "makehuman_old.bvh"
+    world = rigs.Y_UP_TO_Z_UP
+    path.write_text(rigs.rig_text(ROOT, local, names=names, extra=extra, world=world, scale=0.1))
+    [seq] = load_bvh(path)
+    report = seq.import_report
     assert report["plausible"] and report["names"]["disagree"] == {}
     joints = report["joints"]
     assert (joints["pelvis"], joints["spine1"], joints["left_hip"], joints["left_collar"]) == (
         "Hips", "Spine1", "UpLeg_L", "Clavicle_L")
-    assert abs(error - reference) < 1.0, (error, reference)
+    _, positions = rigs.world_pose(ROOT, local, extra)
+    positions = {n: p @ world.T for n, p in positions.items() if n in rigs.NAMES}
+    error = rigs.smpl_bone_error_deg(seq, positions, world, lines=True)
+    straight = tmp_path / "tpose.bvh"
+    straight.write_text(rigs.rig_text(ROOT, LOCAL))
+    expected = rigs.smpl_bone_error_deg(load_bvh(straight)[0], rigs.source_positions(ROOT, LOCAL), lines=True)
+    assert abs(error - expected) < 1.0, (error, expected)  # SMPL's pelvis follows the joint that turns the hips
 
 
 def test_zeros_in_position_channels_below_the_root_add_to_the_offset(tmp_path):
