@@ -8,10 +8,9 @@ how, the outcome (``right``, ``refused`` with the reason, or ``WRONG``: imported
 above ``RIGHT_MEAN_DEG`` / ``RIGHT_MAX_DEG``), the mean and worst bone-direction error in degrees,
 the up axis and the unit the import found.
 
-The reference is the file's own forward kinematics, computed here for BVH apart from the
-project's reader and retargeting (a small parser of its own, scipy's ``Rotation`` for the
-channels); for ASF/AMC the project's reader gives the skeleton's FK (the retargeting stays
-apart). The SMPL result's joints come from SMPL's FK of the stored parameters. Per SMPL bone whose
+The reference is the file's own forward kinematics, computed here apart from the project's
+readers and retargeting (small BVH and ASF/AMC parsers of its own, scipy's ``Rotation`` for the
+angles). The SMPL result's joints come from SMPL's FK of the stored parameters. Per SMPL bone whose
 two ends are mapped, the angle between SMPL's bone and the source's segment between the mapped
 joints is taken per frame, after turning the source's world to y-up (its up axis found here: the
 axis nearest the mean pelvis-to-head direction) and fitting per frame the turn about the vertical
@@ -119,14 +118,77 @@ def bvh_fk(path: Path) -> tuple[list[str], np.ndarray, float]:
 
 
 def asf_fk(path: Path) -> tuple[list[str], np.ndarray]:
-    """Joint names and world positions of an AMC motion with its ASF (the project's reader)."""
-    from pose2clip.sources.asf_amc import asf_forward_kinematics, find_skeleton, read_amc, read_asf
+    """Joint names (a bone's joint is its start) and world positions (T, J, 3) of an AMC motion with its ASF.
 
-    asf = read_asf(find_skeleton(path))
-    motion = asf_forward_kinematics(asf, read_amc(path, asf))
-    return list(motion.names), motion.positions
-
-
+    The ASF convention (as CMU's own viewer and AMCParser read it): a bone's frame ``C`` is its
+    ``axis`` (fixed-axis Euler angles in degrees), its motion ``M`` its dof angles about fixed axes
+    x, y, z; it turns by ``C M C^-1`` relative to its parent and ends ``direction * length`` (turned)
+    past its start. The skeleton is ``SS.asf`` or ``SS_TT.asf`` beside ``SS_TT.amc``, else the only ASF.
+    """
+    stem = path.name.split(".")[0]
+    candidates = [path.with_name(stem + ".asf"), path.with_name(stem.split("_")[0] + ".asf")]
+    asf = next((c for c in candidates if c.exists()), None) or next(path.parent.glob("*.asf"))
+    words = [line.split("#")[0].replace("(", " ").replace(")", " ").replace(",", " ").split()
+             for line in _decode(asf.read_bytes()).splitlines()]
+    bones, parents, section, bone = {}, {}, None, None
+    for w in words:
+        if not w:
+            continue
+        if w[0].startswith(":"):
+            section = w[0]
+            continue
+        if section == ":root" and w[0] == "order":
+            root_order = [c.lower() for c in w[1:]]
+        elif section == ":bonedata":
+            if w[0] == "begin":
+                bone = {"dof": []}
+            elif w[0] == "end":
+                bones[bone["name"]] = bone
+            elif w[0] == "name":
+                bone["name"] = w[1]
+            elif w[0] == "direction":
+                bone["direction"] = np.array([float(v) for v in w[1:4]])
+            elif w[0] == "length":
+                bone["length"] = float(w[1])
+            elif w[0] == "axis":
+                bone["C"] = Rotation.from_euler(w[4].lower(), [float(v) for v in w[1:4]], degrees=True)
+            elif w[0] == "dof":
+                bone["dof"] = [c.lower() for c in w[1:]]
+        elif section == ":hierarchy" and w[0] not in ("begin", "end"):
+            for child in w[1:]:
+                parents[child] = w[0]
+    frames, current = [], None
+    for line in _decode(path.read_bytes()).splitlines():
+        w = line.split()
+        if not w or w[0].startswith((":", "#")):
+            continue
+        if len(w) == 1 and w[0].isdigit():
+            current = {}
+            frames.append(current)
+        elif current is not None:
+            current[w[0]] = [float(v) for v in w[1:]]
+    order = ["root"]
+    while len(order) < len(bones) + 1:
+        order += [b for b in bones if b not in order and parents.get(b) in order]
+    t = len(frames)
+    pos, end, rot = {}, {}, {}
+    values = {n: np.array([f.get(n, [0.0] * (6 if n == "root" else len(bones[n]["dof"]))) for f in frames])
+              for n in order}
+    root = dict(zip(root_order, values["root"].T))
+    rot["root"] = Rotation.from_euler("xyz", np.stack([root.get(a, np.zeros(t)) for a in ("rx", "ry", "rz")], 1),
+                                      degrees=True)
+    pos["root"] = end["root"] = np.stack([root.get(a, np.zeros(t)) for a in ("tx", "ty", "tz")], 1)
+    for n in order[1:]:
+        b = bones[n]
+        angles = np.zeros((t, 3))
+        for k, d in enumerate(b["dof"]):
+            if d in ("rx", "ry", "rz"):
+                angles[:, "xyz".index(d[1])] = values[n][:, k]
+        local = b["C"] * Rotation.from_euler("xyz", angles, degrees=True) * b["C"].inv()
+        rot[n] = rot[parents[n]] * local
+        pos[n] = end[parents[n]]
+        end[n] = pos[n] + rot[n].apply(b["direction"] * b["length"])
+    return order, np.stack([pos[n] for n in order], 1)
 # ---- comparison ------------------------------------------------------------------------------------
 
 def _to_y_up(up: np.ndarray) -> np.ndarray:
