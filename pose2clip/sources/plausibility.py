@@ -50,8 +50,8 @@ MIN_UPRIGHT_SHARE = 0.9
 UPRIGHT_DEG = 45.0
 UPRIGHT_MARGIN_DEG = 20.0  # the source counts as upright within UPRIGHT_DEG less this (rigs' trunks differ)
 MIN_FOOT_TURN_DEG = 35.0  # a toe joint nearer the shin's line than this shows no forward
-# A hip, knee, shoulder or elbow turned about its bone from the file's bend (hinge_twists): right imports of 34
-# real files measured 0.9-32 degrees (SMPL's elbow axis is 30 degrees off a T-posed Mixamo rig's).
+# A hip, knee, shoulder or elbow turned about its bone from the file's bend (hinge_twists): right imports of
+# 37 real files measured 0.9-32 degrees (SMPL's elbow axis is 30 degrees off a T-posed Mixamo rig's).
 MAX_TWIST_DEG = 60.0
 MIN_BEND_DEG = 20.0  # a limb bent less than this shows no hinge axis
 MIN_BENT_FRAMES = 3
