@@ -146,7 +146,8 @@ def rig_text(root, local, bind="tpose", world=np.eye(3), scale=1.0, names=None, 
     """The BVH text of the motion under a rig convention (see the module docstring).
 
     ``six_channels``: every joint carries position channels (holding its offset), as the Bandai
-    Namco rigs do (``"zeros"``: holding zeros, as MakeHuman's exports do); ``top_root``: the name of an extra root joint above the hips (``joint_Root``);
+    Namco rigs do (``"zeros"``: holding zeros, as MakeHuman's exports do); ``top_root``: the name
+    of an extra root joint above the hips (``joint_Root``);
     ``order``: the rotation channels' order (``"YXZ"``: Perception Neuron); ``omit`` (see ``extended``);
     ``ends``: End Site offsets (cm, T-pose) of joints that end a chain.
     """

@@ -31,7 +31,7 @@ def imported(tmp_path, name: str, names: dict[str, str] | None = None, **kw):
     [seq] = load_bvh(path)
     error = rigs.smpl_bone_error_deg(seq, rigs.source_positions(ROOT, LOCAL, kw.get("world", np.eye(3))),
                                      kw.get("world", np.eye(3)))
-    return seq.import_report, error, path
+    return seq.import_report, error
 
 
 def sides(pattern: dict[str, str]) -> dict[str, str]:
@@ -63,7 +63,7 @@ def test_perception_neuron(tmp_path, reference):
     extra = [("Spine3", "Spine2", (0, 7, 0)), ("Neck", "Spine3", (0, 8, 0)),
              ("LeftShoulder", "Spine3", (4, 3, 0)), ("RightShoulder", "Spine3", (-4, 3, 0))]
     extra += finger_chains("Left") + finger_chains("Right")
-    report, error, _ = imported(
+    report, error = imported(
         tmp_path, "neuron", extra=extra, six_channels=True, order="YXZ", omit=("LeftToeBase", "RightToeBase"),
         ends={"LeftFoot": (0, -8, 19.6), "RightFoot": (0, -8, 19.6)})
     assert report["joint_map_from"].startswith("recognised") and report["plausible"]
@@ -82,7 +82,7 @@ def test_lafan1(tmp_path, reference):
     # Ubisoft LAFAN1: every joint's +X along its bone (the rest pose lies along +X), 6 channels on every
     # joint in Z Y X order, toes named LeftToe, centimetres, y-up.
     names = {"LeftToeBase": "LeftToe", "RightToeBase": "RightToe"}
-    report, error, _ = imported(tmp_path, "lafan1", names=names, bind="plus_x", six_channels=True, order="ZYX",
+    report, error = imported(tmp_path, "lafan1", names=names, bind="plus_x", six_channels=True, order="ZYX",
                                 seed=11)
     assert report["joint_map_from"].startswith("recognised") and report["plausible"]
     generic = {v: k for k, v in names.items()}
@@ -98,7 +98,7 @@ def test_sfu(tmp_path, reference):
              ("RightShoulder", "Spine1", (-4, 22, 0)),
              ("LeftHandThumb", "LeftHand", (3, 0, 3)), ("L_Wrist_End", "LeftHand", (8, 0, 0)),
              ("RightHandThumb", "RightHand", (-3, 0, 3)), ("R_Wrist_End", "RightHand", (-8, 0, 0))]
-    report, error, _ = imported(tmp_path, "sfu", extra=extra, omit=("Spine2",), order="ZYX")
+    report, error = imported(tmp_path, "sfu", extra=extra, omit=("Spine2",), order="ZYX")
     assert report["joint_map_from"].startswith("recognised") and report["plausible"]
     joints = report["joints"]
     assert (joints["pelvis"], joints["spine1"], joints["neck"], joints["head"]) == ("Hips", "Spine", "Neck", "Head")
@@ -107,11 +107,11 @@ def test_sfu(tmp_path, reference):
     assert error < reference + 3.0, (error, reference)  # SMPL has a spine joint more: one keeps its rest
 
 
-def test_a_toe_straight_below_the_ankle_does_not_swap_left_and_right(tmp_path, reference):
+def test_a_toe_straight_below_the_ankle_does_not_swap_left_and_right(tmp_path):
     # A public Z-up file's "ForeFoot" hangs along the shin: its small sideways part pointed backwards
     # and the legs were taken for each other's; the knees' bend says forward instead.
     extra = [("LeftForeFoot", "LeftFoot", (0, -4, 0.3)), ("RightForeFoot", "RightFoot", (0, -4, 0.3))]
-    report, error, _ = imported(tmp_path, "forefoot", extra=extra, omit=("LeftToeBase", "RightToeBase"),
+    report, _ = imported(tmp_path, "forefoot", extra=extra, omit=("LeftToeBase", "RightToeBase"),
                                 world=rigs.Y_UP_TO_Z_UP)
     assert report["plausible"] and report["names"]["disagree"] == {}
     assert (report["joints"]["left_hip"], report["joints"]["left_foot"]) == ("LeftUpLeg", "LeftForeFoot")

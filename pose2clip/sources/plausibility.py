@@ -25,7 +25,8 @@ canonicalisation) against the source's own joint positions (the file's forward k
 - **left is left**: from the source alone, the joints the map calls left must lie on the body's
   left: ``(up x forward) . (left - right) > 0`` on average over the motion, forward from the
   feet (ankle to toe, where the toe leaves the shin's line) or else the knees' bend, for the hips
-  and for the shoulders. A map with left and right swapped fails here (the bones' directions can still agree: the body then faces backwards with its knees bent the wrong way).
+  and for the shoulders. A map with left and right swapped fails here (the bones' directions can
+  still agree: the body then faces backwards with its knees bent the wrong way).
 
 ``check`` returns the measures and the failed tests' reasons; the loaders refuse a sequence that
 fails (``keep_implausible=True`` keeps it, and the build report counts it).

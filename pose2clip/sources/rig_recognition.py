@@ -8,18 +8,22 @@ and its bone lengths (the median over the motion of each joint's distance to its
 whatever the bone-axis convention):
 
 1. **Pelvis**: the joint nearest the root where two limbs of equal reach (the legs) leave
-   beside a third, longer branch (the spine). A near ancestor named ``pelvis``/``hips`` is
-   preferred (3ds Max Biped hangs the thighs off ``Bip01 Spine``).
+   beside a third, longer branch (the spine) that holds a second such pair (the arms; a chest is
+   no pelvis). A near ancestor named ``pelvis``/``hips`` is preferred (3ds Max Biped hangs the
+   thighs off ``Bip01 Spine``); legs that hang off a short hub beside the spine (old MakeHuman:
+   ``Root > Hips > legs``, ``Root > Spine1``) are found too, and SMPL's pelvis follows the hub.
 2. **Arms**: in the spine branch, the pair of sibling subtrees of equal reach (at least half a
    leg's); **head**: the end of the longest path from the pelvis outside the arms.
-3. **Chains**: along each leg (hip to toe), arm (collar to wrist: the first joint where the
-   fingers branch) and the spine (pelvis to head), the joints are chosen whose share of the
-   chain's length is nearest SMPL's (``LEG``, ``ARM``, ``SPINE``); joints that coincide with
-   their parent (CMU's ``LHipJoint``) and twist joints in between are passed over. End Sites and
-   joints named ``*_end``, ``*Nub``, ``*Top``, ``*Tip`` are never mapped.
+3. **Chains**: the limbs start past joints that sit together on the midline (``_apart``); along
+   each leg (hip to toe) and arm (collar to wrist: the first joint where the fingers branch) the
+   joints are chosen whose share of the chain's length is nearest SMPL's (``LEG``, ``ARM``);
+   spine3 is where the collars leave, the neck the joint above it, spine1 and spine2 by share
+   (``SPINE_TO_NECK``; ``SPINE`` when no neck joint lies there); twist joints in between are
+   passed over. End Sites and joints named ``*_end``, ``*Nub``, ``*Top``, ``*Tip`` are never mapped.
 4. **Left and right** from the motion: the legs' and arms' sides follow
    ``(up x forward) . (a - b)``, with up from pelvis to head and forward from ankle to toe
-   (without toes: the knees' bend); from the names only when the motion shows neither.
+   where the toe leaves the shin's line, else the knees' bend (``plausibility.legs_forward``);
+   from the names only when the motion shows neither.
 
 What was recognised and how goes into the import report; the joints' names are read against
 name tables of the common conventions (``ROLE_WORDS``) and how far they agree is reported
@@ -237,7 +241,7 @@ def recognise(motion, fmt: str = "bvh") -> tuple[JointMap, dict]:
         top, others = i, [c for c in sk.children[i] if c not in pair and sk.branch_reach(c) > 0.3 * sk.size]
         p = sk.parents[i]
         if not others and p >= 0 and sk.length[i] < HUB_SHARE * sk.size:
-            # the legs hang off a short "hips" joint whose sibling is the spine (old MakeHuman rigs: Root > Hips, Spine1)
+            # the legs hang off a short "hips" joint whose sibling is the spine (old MakeHuman: Root > Hips, Spine1)
             top, others = p, [c for c in sk.children[p] if c != i and sk.branch_reach(c) > 0.3 * sk.size]
         reach = min(map(sk.branch_reach, pair))
         arms_above = any(_pair(sk, j, 0.5 * reach) for c in others for j in sk.descendants(c))
