@@ -13,6 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import mocap_rigs as rigs
+from pose2clip.formats.errors import PoseDataError
 from pose2clip.sources.bvh import bvh_forward_kinematics, load_bvh, read_bvh
 
 ROOT, LOCAL = rigs.walking_motion()
@@ -165,3 +166,20 @@ def test_zeros_in_position_channels_below_the_root_add_to_the_offset(tmp_path):
     offsets = tmp_path / "offsets.bvh"
     offsets.write_text(rigs.rig_text(ROOT[:6], {k: v[:6] for k, v in LOCAL.items()}, six_channels=True))
     np.testing.assert_allclose(bvh_forward_kinematics(read_bvh(offsets)).positions, a.positions, atol=1e-6)
+
+
+def test_a_quadruped_named_as_a_person_is_refused_not_reared_up(tmp_path):
+    # A public Mixamo-named elephant: the spine runs forward across the legs at rest and in the motion;
+    # standing its head over its feet would import it as a person rearing up on its hind legs.
+    extra = [("Spine", "Hips", (0, 0, 10)), ("Spine1", "Spine", (0, 0, 12)), ("Spine2", "Spine1", (0, 0, 12)),
+             ("Neck", "Spine2", (0, 3, 15)), ("Head", "Neck", (0, 0, 10)),
+             ("LeftShoulder", "Spine2", (6, 0, 4)), ("RightShoulder", "Spine2", (-6, 0, 4)),
+             ("LeftArm", "LeftShoulder", (2, -8, 0)), ("RightArm", "RightShoulder", (-2, -8, 0)),
+             ("LeftForeArm", "LeftArm", (0, -36, 0)), ("RightForeArm", "RightArm", (0, -36, 0)),
+             ("LeftHand", "LeftForeArm", (0, -34, 0)), ("RightHand", "RightForeArm", (0, -34, 0))]
+    still = {k: v * 0 + np.eye(3) for k, v in LOCAL.items()} | {"Hips": LOCAL["Hips"], "LeftLeg": LOCAL["LeftLeg"]}
+    path = tmp_path / "elephant.bvh"
+    path.write_text(rigs.rig_text(ROOT, still, names={n: f"mixamorig:{n}" for n in rigs.NAMES}, extra=extra))
+    with pytest.raises(PoseDataError, match="quadruped") as info:
+        load_bvh(path)
+    assert info.value.field == "up" and "options = { up" in info.value.expected

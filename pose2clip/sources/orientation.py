@@ -7,6 +7,9 @@ lies more than ``MAX_TILT_DEG`` from every axis (a figure lying down throughout)
 and an explicit ``up`` is then required. An explicit ``up`` that the motion contradicts is an
 error naming both.
 
+A quadruped rigged with a person's names is refused rather than stood up on its hind legs: its
+trunk runs across its legs at rest and over the motion (``trunk_leg_angle``).
+
 Unit: the skeleton's standing height (head over feet, high over the motion) in file units,
 against a person's (about 1.7 m): metres, decimetres, centimetres, millimetres
 or inches, whichever puts the height nearest. Canonical poses do not depend on the unit (the
@@ -27,6 +30,7 @@ from pose2clip.sources.retarget import resolve_joints
 from pose2clip.sources.rig_recognition import recognise
 
 MAX_TILT_DEG = 50.0
+MIN_TRUNK_LEG_DEG = 120.0  # trunk to legs (trunk_leg_angle) below this: not a figure standing on its legs
 AXES = {"x": (0, 1.0), "y": (1, 1.0), "z": (2, 1.0), "-x": (0, -1.0), "-y": (1, -1.0), "-z": (2, -1.0)}
 UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "inch": 0.0254}
 PERSON_HEIGHT = 1.7  # metres
@@ -59,6 +63,45 @@ def head_over_feet(positions: np.ndarray, index: dict[int, int]) -> np.ndarray |
     if top is None or not feet:
         return None
     return positions[:, top] - positions[:, feet].mean(axis=1)
+
+
+def trunk_leg_angle(positions: np.ndarray, index: dict[int, int]) -> float | None:
+    """The median over the motion of the angle (degrees) between the trunk (pelvis to the top mapped trunk
+    joint) and the legs (hips to ankles, both sides averaged); None without them mapped.
+
+    A person's trunk rises from the legs: about 180 standing and walking, 135 seated; a quadruped's
+    spine runs across its legs (90).
+    """
+    top, _ = _top_and_feet(index)
+    legs = [(BODY_JOINTS.index(f"{side}_hip"), BODY_JOINTS.index(f"{side}_ankle")) for side in ("left", "right")]
+    if top is None or 0 not in index or any(h not in index or a not in index for h, a in legs):
+        return None
+    trunk = positions[:, top] - positions[:, index[0]]
+    down = sum(positions[:, index[a]] - positions[:, index[h]] for h, a in legs)
+    cos = np.sum(trunk * down, -1) / np.maximum(np.linalg.norm(trunk, axis=-1) * np.linalg.norm(down, axis=-1), 1e-12)
+    return float(np.degrees(np.arccos(np.median(np.clip(cos, -1, 1)))))
+
+
+def _refuse_a_quadruped(motion, index: dict[int, int]) -> None:
+    """PoseDataError on field ``up`` when the trunk runs across the legs both at rest and over the motion.
+
+    A quadruped's rig named as a person's (ganimator's Mixamo-named elephant) would otherwise be
+    stood up on its hind legs by the head-over-feet up axis. A person's rest pose has the trunk
+    rising from the legs (T- or A-pose: about 180 degrees) or, in rigs whose bones all lie along one
+    axis (Bandai Namco, LAFAN1), along them (about 0); a person sitting with the legs forward
+    does so only in the motion.
+    """
+    rest = trunk_leg_angle(motion.rest[None], index)
+    moving = trunk_leg_angle(motion.positions, index)
+    if rest is None or moving is None:
+        return
+    if all(180 - MIN_TRUNK_LEG_DEG < angle < MIN_TRUNK_LEG_DEG for angle in (rest, moving)):
+        raise PoseDataError(
+            motion.file, "up", "a figure whose trunk rises from its legs at rest or in the motion "
+            "(or options = { up = ... } to import it as it is)",
+            f"the trunk {rest:.0f} degrees from the legs at rest and a median {moving:.0f} in the motion "
+            "(a quadruped named as a person? standing its head over its feet would rear it up)",
+        )
 
 
 def detect_up(positions: np.ndarray, index: dict[int, int]) -> tuple[str | None, float]:
@@ -139,6 +182,8 @@ def orient(motion, index: dict[int, int], up: str | None, length_scale: float | 
             index = resolve_joints(motion, recognise(motion)[0])
         except PoseDataError:
             pass
+    if up in (None, "auto"):
+        _refuse_a_quadruped(motion, index)
     axis, how = resolve_up(motion.file, motion.positions, index, up)
     unit, height = detect_unit(motion.positions, index, axis)
     scale = length_scale if length_scale is not None else UNITS.get(unit, 1.0)
