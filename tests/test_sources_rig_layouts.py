@@ -169,7 +169,7 @@ def test_zeros_in_position_channels_below_the_root_add_to_the_offset(tmp_path):
 
 
 def test_a_quadruped_named_as_a_person_is_refused_not_reared_up(tmp_path):
-    # A public Mixamo-named elephant: the spine runs forward across the legs at rest and in the motion;
+    # A public elephant rigged with Biped names: the spine runs forward across the legs at rest and in the motion;
     # standing its head over its feet would import it as a person rearing up on its hind legs.
     extra = [("Spine", "Hips", (0, 0, 10)), ("Spine1", "Spine", (0, 0, 12)), ("Spine2", "Spine1", (0, 0, 12)),
              ("Neck", "Spine2", (0, 3, 15)), ("Head", "Neck", (0, 0, 10)),
