@@ -85,8 +85,8 @@ def trunk_leg_angle(positions: np.ndarray, index: dict[int, int]) -> float | Non
 def _refuse_a_quadruped(motion, index: dict[int, int]) -> None:
     """PoseDataError on field ``up`` when the trunk runs across the legs both at rest and over the motion.
 
-    A quadruped's rig named as a person's (ganimator's elephant, rigged with 3ds Max Biped names) would otherwise be
-    stood up on its hind legs by the head-over-feet up axis. A person's rest pose has the trunk
+    A quadruped's rig named as a person's (ganimator's elephant, rigged with 3ds Max Biped names)
+    would otherwise be stood up on its hind legs by the head-over-feet up axis. A person's rest pose has the trunk
     rising from the legs (T- or A-pose: about 180 degrees) or, in rigs whose bones all lie along one
     axis (Bandai Namco, LAFAN1), along them (about 0); a person sitting with the legs forward
     does so only in the motion.
