@@ -180,6 +180,21 @@ def test_the_gate_refuses_a_limb_turned_about_its_own_bone(tmp_path, joint, degr
     assert gate["hinge_twist_deg"][joint] == pytest.approx(abs(degrees), abs=20)
 
 
+def test_the_gate_refuses_a_head_turned_backwards(tmp_path):
+    path = tmp_path / "walk.bvh"
+    path.write_text(rigs.rig_text(ROOT, LOCAL))
+    motion = bvh_forward_kinematics(read_bvh(path), 0.01)
+    jmap = load_joint_map("mixamo")
+    index = resolve_joints(motion, jmap)
+    root_orient, body_pose, transl = retarget(motion, jmap)
+    assert plausibility.check(motion.positions, index, root_orient, body_pose, transl)["head_turn_deg"] < 40
+    body = body_pose.copy()
+    head = rigs_index("head")
+    body[:, head] = (Rotation.from_rotvec(body_pose[:, head]) * Rotation.from_euler("y", 170, degrees=True)).as_rotvec()
+    gate = plausibility.check(motion.positions, index, root_orient, body, transl)
+    assert any("SMPL's head faces" in p for p in gate["problems"]), gate["problems"]
+
+
 def test_a_map_for_asf_is_refused_for_bvh(tmp_path):
     path = tmp_path / "walk.bvh"
     path.write_text(rigs.rig_text(ROOT, LOCAL))

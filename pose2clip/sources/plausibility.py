@@ -21,7 +21,10 @@ canonicalisation) against the source's own joint positions (the file's forward k
   thigh turned in); a hinge can: per hip, knee, shoulder and elbow, SMPL's knee or elbow bend axis
   (its world rotation applied to ``rest_geometry``'s normals) must lie within ``MAX_TWIST_DEG`` of
   the normal of the bend the file shows, in the frames where the limb is bent (``hinge_twists``).
-  Heads, hands and feet have no such hinge: their twist is not checked.
+  Hands and feet have no such hinge: their twist is not checked. The head's turn is checked
+  against anatomy instead: its forward must stay within ``MAX_HEAD_TURN_DEG`` of the pelvis's
+  (median over the frames), which a head turned about its own axis by more than about 60 degrees
+  beyond a person's turn exceeds.
 - **left is left**: from the source alone, the joints the map calls left must lie on the body's
   left: ``(up x forward) . (left - right) > 0`` on average over the motion, forward from the
   feet (ankle to toe, where the toe leaves the shin's line) or else the knees' bend, for the hips
@@ -54,6 +57,7 @@ MIN_FOOT_TURN_DEG = 35.0  # a toe joint nearer the shin's line than this shows n
 # A hip, knee, shoulder or elbow turned about its bone from the file's bend (hinge_twists): right imports of
 # 37 real files measured 0.9-32 degrees (SMPL's elbow axis is 30 degrees off a T-posed Mixamo rig's).
 MAX_TWIST_DEG = 60.0
+MAX_HEAD_TURN_DEG = 110.0  # median over frames; right imports of the real files: at most 54 (looking down included)
 MIN_BEND_DEG = 20.0  # a limb bent less than this shows no hinge axis
 MIN_BENT_FRAMES = 3
 MIN_SEGMENT = 0.02  # share of the source's body size below which a segment has no direction
@@ -211,6 +215,13 @@ def check(positions: np.ndarray, index: dict[int, int], root_orient: np.ndarray,
         if twist > MAX_TWIST_DEG:
             problems.append(f"SMPL's {joint.replace('_', ' ')} is turned {twist:.0f} degrees about its bone "
                             f"from the bend the file shows (at most {MAX_TWIST_DEG:g} allowed)")
+    if J["head"] in index:  # the head's turn is no bone direction: a neck turns it at most about a right angle
+        forward = np.array([0.0, 0.0, 1.0])
+        turn = float(np.median(_angles(smpl_rotations[:, J["head"]] @ forward, smpl_rotations[:, 0] @ forward)))
+        report["head_turn_deg"] = round(turn, 2)
+        if turn > MAX_HEAD_TURN_DEG:
+            problems.append(f"SMPL's head faces a median {turn:.0f} degrees away from its pelvis "
+                            f"(at most {MAX_HEAD_TURN_DEG:g} allowed: a head turned about its own axis)")
     sides = left_right(positions, index)
     report["left_right"] = sides
     for pair, verdict in sides.items():
