@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from grove_rl.body_map import hinge_angles_to_poses, hinges
 from grove_rl.ppo.agent import ActorCritic
 from grove_rl.ppo.config import PPOConfig
 from grove_rl.ppo.train import train
@@ -37,6 +36,7 @@ from grove_rl.rewards.semantic import load_goal_pose
 from grove_rl.rollouts.pose_eval import GoalPose, rollout_pose_errors
 from grove_rl.runs.reward_setup import build_reward
 from pose2clip.formats.canonical import PoseSequence
+from pose2clip.humanoid.body_map import hinge_angles_to_poses, hinges
 
 
 @dataclass
@@ -44,7 +44,7 @@ class GoalPoseDemo:
     """The demo's settings (defaults: the measured run of docs/grove_rl.md)."""
 
     goal_pose: str = "arms_raised"
-    """the key pose to imitate (``pose2clip.eval.key_poses``)"""
+    """the key pose to imitate (``pose2clip.sources.key_poses``)"""
     sequences: int = 1000
     """synthetic motions in the shards (50 frames each)"""
     humanoid_sequences: int = 1000
@@ -94,7 +94,7 @@ class GoalPoseDemo:
 
 def humanoid_motions(sequences: int, frames: int = 50, seed: int = 0, still: float = 0.0) -> list[PoseSequence]:
     """Canonical motions of humanoid15: each from one random joint configuration to another (linear in the joint
-    angles), the pelvis upright (:func:`grove_rl.body_map.hinge_angles_to_poses`). Each body's hinges are uniform
+    angles), the pelvis upright (:func:`pose2clip.humanoid.body_map.hinge_angles_to_poses`). Each body's hinges are uniform
     within their ranges or, with probability ``still`` per body and motion, at rest throughout: the poses of a
     policy that moves some limbs and holds the rest (arms raised, legs and trunk still), which uniform
     configurations of all 26 hinges almost never show."""

@@ -123,6 +123,10 @@ class Embodiment:
         episode_steps: the episode length, steps before truncation: the default of every
             environment, training run, rendered rollout and description of this embodiment,
             and the length the expert tasks' return references are scaled to.
+        body_map: the pose2clip body map that reads this embodiment's states as poses
+            (``"humanoid15"``: :mod:`pose2clip.humanoid.body_map`, for ``body_names`` equal to
+            humanoid15's and its MJCF's joints), so that Pose2CLIP rewards, goal poses and
+            rollout poses can use it; None: Pose2CLIP cannot read it.
     """
 
     name: str
@@ -142,6 +146,12 @@ class Embodiment:
     rename_bodies: dict[int, str] = field(default_factory=dict)
     camera_distance: float = 3.0
     episode_steps: int = 300
+    body_map: str | None = None
+
+    @property
+    def reads_pose2clip(self) -> bool:
+        """Whether Pose2CLIP can read this embodiment's states (it names a ``body_map``)."""
+        return self.body_map is not None
 
     def build_model(self) -> tuple[mujoco.MjModel, int]:
         """Compile the model with a body-state sensor block appended.

@@ -5,10 +5,11 @@ Body orders (the ``B`` axis of every state tensor):
 - ``humanoid15``: pelvis, torso, head, right_upper_arm, right_lower_arm, right_hand,
   left_upper_arm, left_lower_arm, left_hand, right_thigh, right_shin, right_foot,
   left_thigh, left_shin, left_foot. At rest every body frame is aligned with the world
-  (x forward, y left, z up); see ``assets/humanoid15.xml``.
+  (x forward, y left, z up). Defined in :mod:`pose2clip.humanoid.body` (bodies, MJCF, body map);
+  Pose2CLIP reads its states (``body_map="humanoid15"``).
 - ``humanoid15_held``: humanoid15 with its pelvis held in place (welded to the world at the
   rest pose) and PD servos instead of torque motors (action 0 holds the rest pose), generated
-  by ``grove_rl.envs.held_humanoid`` as ``assets/humanoid15_held.xml``: the same bodies, joints,
+  by ``grove_rl.envs.held_humanoid`` as ``pose2clip/humanoid/assets/humanoid15_held.xml``: the same bodies, joints,
   qpos layout and body map, for learning poses without first learning to balance.
 - ``ant`` (gymnasium's v5 ``ant.xml``): torso, front_left_leg, aux_1, front_left_foot,
   front_right_leg, aux_2, front_right_foot, back_leg, aux_3, back_foot, right_back_leg,
@@ -34,14 +35,10 @@ import numpy as np
 import torch
 
 from grove_rl.envs.embodiment import BodyArrays, Embodiment
-from pose2clip.model.encodings import AMP15_BODY_NAMES
+from pose2clip.humanoid import body as humanoid15
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 GYMNASIUM_ASSETS = Path(gymnasium.__file__).resolve().parent / "envs" / "mujoco" / "assets"
-
-#: humanoid15's bodies are the amp15 pose encoding's, in its order (one definition; the body
-#: map humanoid15 <-> SMPL is grove_rl.body_map).
-HUMANOID15_BODIES = AMP15_BODY_NAMES
 
 ANT_BODIES = (
     "torso",
@@ -129,8 +126,8 @@ def _anymal_stand_qpos() -> tuple[float, ...]:
 
 HUMANOID15 = Embodiment(
     name="humanoid15",
-    model_path=ASSETS / "humanoid15.xml",
-    body_names=HUMANOID15_BODIES,
+    model_path=humanoid15.MODEL_PATH,
+    body_names=humanoid15.HUMANOID15_BODIES,
     frame_skip=5,
     observe=_joints_and_velocities,
     is_fallen=_humanoid_fallen,
@@ -140,10 +137,11 @@ HUMANOID15 = Embodiment(
     reset_qpos_noise=0.01,
     reset_qvel_noise=0.01,
     camera_distance=4.0,
+    body_map="humanoid15",
 )
 # The same humanoid with its pelvis welded in place (``held_humanoid.py`` writes the MJCF).
 HUMANOID15_HELD = replace(
-    HUMANOID15, name="humanoid15_held", model_path=ASSETS / "humanoid15_held.xml",
+    HUMANOID15, name="humanoid15_held", model_path=humanoid15.HELD_MODEL_PATH,
     default_task="arms_raised",  # the held pelvis stays at 0.975 m: only an unstable state ends an episode early
 )
 
@@ -209,6 +207,11 @@ EMBODIMENTS: dict[str, Embodiment] = {
         camera_distance=4.0,
     ),
 }
+
+
+def pose2clip_embodiments() -> tuple[str, ...]:
+    """The registered embodiments whose states Pose2CLIP can read (a ``body_map``), in registry order."""
+    return tuple(name for name, embodiment in EMBODIMENTS.items() if embodiment.reads_pose2clip)
 
 
 def get_embodiment(name: str) -> Embodiment:

@@ -1,8 +1,8 @@
-"""The held humanoid: humanoid15 with its pelvis welded in place and PD servos, written to ``assets/humanoid15_held.xml``.
+"""The held humanoid: humanoid15 with its pelvis welded in place and PD servos (``HELD_MODEL_PATH``).
 
     python -m grove_rl.envs.held_humanoid [OUT.xml]     # regenerate the model (default: the shipped file)
 
-Made from ``assets/humanoid15.xml`` by MuJoCo's model editor (``mujoco.MjSpec``), so the two
+Made from ``pose2clip/humanoid/assets/humanoid15.xml`` by MuJoCo's model editor (``mujoco.MjSpec``), so the two
 share every body, joint, geom, mass and the qpos layout (the body map, the encodings and
 rewards written by body name work unchanged). Two changes:
 
@@ -25,9 +25,10 @@ from pathlib import Path
 
 import mujoco
 
-ASSETS = Path(__file__).resolve().parent.parent / "assets"
-SOURCE = ASSETS / "humanoid15.xml"
-TARGET = ASSETS / "humanoid15_held.xml"
+from pose2clip.humanoid.body import HELD_MODEL_PATH, MODEL_PATH
+
+SOURCE = MODEL_PATH
+TARGET = HELD_MODEL_PATH
 KP_PER_GEAR = 2.0  # N m/rad per N m of motor strength
 KV_PER_GEAR = 0.2  # N m s/rad per N m
 WELD_SOLREF = (0.008, 1.0)

@@ -17,6 +17,7 @@ import torch
 from grove_rl.envs.batched import RewardFn
 from grove_rl.envs.body_state import BodyState, quat_rotate
 from grove_rl.envs.embodiments import ANYMAL_STAND_HEIGHT
+from pose2clip.humanoid.body import HEAD_SPHERE_CENTRE, HEAD_SPHERE_RADIUS
 
 
 @dataclass(frozen=True)
@@ -95,14 +96,9 @@ def bow(state: BodyState, action: torch.Tensor) -> torch.Tensor:
     return pitch_term * feet_term
 
 
-#: Centre of humanoid15's head sphere in the head body's frame (m) and its radius: the crown
-#: is the sphere's top (assets/humanoid15.xml, geom "head").
-HEAD_SPHERE_CENTRE = (0.01, 0.0, 0.12)
-HEAD_SPHERE_RADIUS = 0.10
-
-
 def crown_height(state: BodyState) -> torch.Tensor:
-    """Height (N,) of the top of the humanoid's head: the head sphere's centre height plus its radius."""
+    """Height (N,) of the top of the humanoid's head: the head sphere's centre height plus its radius
+    (:data:`pose2clip.humanoid.body.HEAD_SPHERE_CENTRE`, ``HEAD_SPHERE_RADIUS``)."""
     head = state.index("head")
     centre = state.pos[:, head, 2] + quat_rotate(state.quat[:, head], HEAD_SPHERE_CENTRE)[:, 2]
     return centre + HEAD_SPHERE_RADIUS

@@ -3,7 +3,7 @@
 Two ways to compute it, both batched over the N parallel environments, both ``RewardFn``s:
 
 - :class:`Pose2ClipReward` (GROVE's): humanoid15 state -> the checkpoint's encoding through the
-  body map (:func:`grove_rl.body_map.encode_body_state`: heading removed, the training data's
+  body map (:func:`grove_rl.envs.humanoid15.encode_body_state`: heading removed, the training data's
   joint map and Euler order; for the SMPL-joint encodings, ``smpl24_*`` and the GROVE authors'
   ``grove_*``, each body's rotation shared among its SMPL joints and the pelvis height scaled
   to SMPL's) -> Pose2CLIP -> cosine with a target feature, in torch on the model's device (the
@@ -18,7 +18,7 @@ Two ways to compute it, both batched over the N parallel environments, both ``Re
 
 The target is an instruction's CLIP text feature (through the text tower recorded in the
 checkpoint, computed once) or a goal pose's feature (:func:`load_goal_pose`: a named key pose of
-:mod:`pose2clip.eval.key_poses` or a canonical pose file of one frame). With a goal pose the
+:mod:`pose2clip.sources.key_poses` or a canonical pose file of one frame). With a goal pose the
 reward is imitation of that pose, and the whole path runs without pretrained CLIP weights.
 """
 
@@ -31,25 +31,22 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from grove_rl.body_map import canonical_to_qpos, encode_body_state
 from grove_rl.envs.body_state import BodyState
+from grove_rl.envs.embodiments import get_embodiment, pose2clip_embodiments
+from grove_rl.envs.humanoid15 import canonical_to_qpos, encode_body_state, shown_goal_state
 from pose2clip.formats.canonical import PoseSequence
 from pose2clip.model.encodings import get_encoding
 from pose2clip.model.network import Pose2CLIP
 from pose2clip.model.text import ClipTextTower
 
-#: Embodiments whose states Pose2CLIP can read (the 15 bodies of the body map).
-HUMANOID15_FAMILY = ("humanoid15", "humanoid15_held")
-
-
 def load_goal_pose(spec: str) -> PoseSequence:
-    """The goal pose ``spec``: a key pose name (``pose2clip.eval.key_poses``) or a canonical pose file.
+    """The goal pose ``spec``: a key pose name (``pose2clip.sources.key_poses``) or a canonical pose file.
 
     A file must hold exactly one frame (the pose to imitate); an unknown name that is not a
     file either is a ``FileNotFoundError`` listing the key pose names.
     """
-    from pose2clip.eval.key_poses import KEY_POSE_NAMES, key_pose
     from pose2clip.formats.posefile import load_pose_file
+    from pose2clip.sources.key_poses import KEY_POSE_NAMES, key_pose
 
     if spec in KEY_POSE_NAMES:
         return key_pose(spec)
@@ -63,20 +60,6 @@ def load_goal_pose(spec: str) -> PoseSequence:
         raise ValueError(f"--goal-pose {spec}: a goal pose file holds one frame (the pose to imitate), "
                          f"found {frames} in {len(sequences)} sequence(s)")
     return next(s for s in sequences if len(s))
-
-
-def shown_goal_state(pose: PoseSequence) -> BodyState:
-    """The body state (one row) of humanoid15 showing the canonical pose ``pose`` (one frame) as its hinges can."""
-    from grove_rl.envs.batched import BatchedMujocoEnv
-    from grove_rl.envs.embodiments import get_embodiment
-    from grove_rl.rewards.expert import arms_raised
-
-    env = BatchedMujocoEnv(get_embodiment("humanoid15"), 1, reward_fn=arms_raised, nthread=0)  # reward unused
-    try:
-        env.set_state(0, canonical_to_qpos(pose).qpos[0])
-        return env.body_state()
-    finally:
-        env.close()
 
 
 def _state_on(state: BodyState, device: torch.device) -> BodyState:
@@ -123,7 +106,7 @@ class Pose2ClipReward:
                        device: str | torch.device | None = None) -> "Pose2ClipReward":
         """Target: the Pose2CLIP feature of one canonical goal pose as humanoid15 shows it (imitation).
 
-        The goal is fitted to the humanoid's hinges (:func:`grove_rl.body_map.canonical_to_qpos`,
+        The goal is fitted to the humanoid's hinges (:func:`grove_rl.envs.humanoid15.canonical_to_qpos`,
         clipped to their ranges, e.g. ``arms_raised``'s 180-degree shoulders to 160) and its
         state encoded the way every state is, so R_V is 1 exactly at the goal the humanoid can
         reach, as :meth:`RenderClipReward.from_goal_pose` renders that goal. (The canonical pose's
@@ -176,8 +159,6 @@ class RenderClipReward:
         select_mujoco_gl(platform)
         import mujoco
 
-        from grove_rl.envs.embodiments import get_embodiment
-
         self._mj = mujoco
         self.embodiment = get_embodiment(embodiment)
         self.model = mujoco.MjModel.from_xml_path(str(self.embodiment.model_path))
@@ -210,15 +191,15 @@ class RenderClipReward:
     @classmethod
     def from_goal_pose(cls, embodiment: str, pose: PoseSequence, encoder, **kwargs) -> "RenderClipReward":
         """Target: the mean unit image feature of the goal pose shown by the humanoid and rendered the same way."""
-        if embodiment not in HUMANOID15_FAMILY:
-            raise ValueError(f"--goal-pose: goal poses are for {HUMANOID15_FAMILY}, not {embodiment!r}")
+        if embodiment not in pose2clip_embodiments():
+            raise ValueError(f"--goal-pose: goal poses are for {pose2clip_embodiments()}, not {embodiment!r}")
         reward = cls(embodiment, encoder, np.ones(encoder.dim), label=f"pose: {pose.sequence}", **kwargs)
         reward.target = reward.render_features(canonical_to_qpos(pose).qpos[:1])[0]
         return reward
 
     def render(self, qpos: np.ndarray) -> np.ndarray:
         """RGB images (N, 5, H, W, 3) uint8 of the configurations ``qpos`` (N, nq)."""
-        from pose2clip.eval.methods.sim import FRONT_AZIMUTH_DEG, LOOKAT
+        from pose2clip.humanoid.views import FRONT_AZIMUTH_DEG, LOOKAT
 
         mj, model, data = self._mj, self.model, self.data
         images = []
@@ -257,4 +238,4 @@ def _unit(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
 
-__all__ = ["HUMANOID15_FAMILY", "Pose2ClipReward", "RenderClipReward", "load_goal_pose", "shown_goal_state"]
+__all__ = ["Pose2ClipReward", "RenderClipReward", "load_goal_pose", "shown_goal_state"]

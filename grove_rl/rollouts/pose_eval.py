@@ -1,6 +1,6 @@
 """How close a humanoid15 policy brings the body to a goal pose: joint-angle errors and raised wrists.
 
-The goal is a canonical pose as the humanoid shows it (:func:`grove_rl.body_map.canonical_to_qpos`:
+The goal is a canonical pose as the humanoid shows it (:func:`grove_rl.envs.humanoid15.canonical_to_qpos`:
 hinge angles fitted and clipped to their ranges). Per environment step:
 
 - ``hinge_error_deg``: the mean over the 26 hinges of |angle - goal angle|, degrees;
@@ -25,12 +25,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from grove_rl.body_map import canonical_to_qpos, hinges, mujoco_local_rotations
 from grove_rl.envs.body_state import BodyState, rotate_to_local
+from grove_rl.envs.humanoid15 import canonical_to_qpos, mujoco_local_rotations, shown_goal_state
 from grove_rl.factory import make_vector_env
 from grove_rl.ppo.agent import ActorCritic
 from grove_rl.rewards.expert import arms_raised
 from pose2clip.formats.canonical import PoseSequence
+from pose2clip.humanoid.body_map import hinges
 from pose2clip.rotations import rotation_angle
 
 #: (body, child) pairs whose origins bound the segments of ``segment_error_deg``.
@@ -70,12 +71,9 @@ class GoalPose:
             raise ValueError(f"goal pose: expected one frame, found {len(pose)}")
         self.qpos = canonical_to_qpos(pose).qpos[0]
         self._hinge_qpos = np.array([h.qpos for h in hinges()])
-        env = make_vector_env("humanoid15_held", 1, nthread=0)
-        env.set_state(0, self.qpos)
-        goal_state = env.body_state()
+        goal_state = shown_goal_state(pose)
         self.local = mujoco_local_rotations(goal_state)[0]
         self.segments = segment_directions(goal_state)[0]
-        env.close()
 
     def errors(self, state: BodyState) -> dict[str, torch.Tensor]:
         """Per-environment errors (N,) of :data:`ERROR_NAMES`."""

@@ -5,7 +5,7 @@ data, so that the poses the agent actually reaches are covered. :class:`RolloutP
 a training callback (``grove_rl.ppo.train.TrainCallback``): every ``every``-th environment step
 it keeps the body orientations of every environment that did not just reset (a reset row shows
 its new episode's first state, not a visited pose), and every ``flush_updates`` updates and at
-the end it writes them through :func:`grove_rl.body_map.body_state_to_poses` (canonical SMPL
+the end it writes them through :func:`grove_rl.envs.humanoid15.body_state_to_poses` (canonical SMPL
 poses: y-up, heading removed, feet on the ground) to ``OUT/poses_NNNNN.npz`` in the canonical
 pose-file format (``pose2clip.formats.posefile``), one sequence per environment and file, named
 ``PREFIX/envIII/NNNNN``, each frame's ``frame`` the global step it was recorded at.
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from grove_rl.body_map import body_state_to_poses
 from grove_rl.envs.body_state import BodyState
-from grove_rl.envs.embodiments import HUMANOID15_BODIES
+from grove_rl.envs.humanoid15 import body_state_to_poses
 from pose2clip.formats.posefile import save_pose_file
+from pose2clip.humanoid.body import HUMANOID15_BODIES
 
 
 class RolloutPoseRecorder:

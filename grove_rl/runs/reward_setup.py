@@ -28,11 +28,11 @@ from pathlib import Path
 import torch
 
 from grove_rl.envs.batched import RewardFn
+from grove_rl.envs.embodiments import pose2clip_embodiments
 from grove_rl.ppo.config import PPOConfig
 from grove_rl.rewards.design_loop import RewardDesignLoop, request_reward
 from grove_rl.rewards.grove import GroveReward, LLMReward
 from grove_rl.rewards.options import REWARDS, RewardArgs
-from grove_rl.rewards.semantic import HUMANOID15_FAMILY
 
 
 @dataclass
@@ -57,8 +57,9 @@ def _semantic_reward(args: RewardArgs, config: PPOConfig) -> RewardFn:
     if args.rv == "pose2clip":
         if args.pose2clip is None:
             raise ValueError("R_V with Pose2CLIP needs --pose2clip CKPT (or --rv render for render + CLIP)")
-        if config.env not in HUMANOID15_FAMILY:
-            raise ValueError(f"--pose2clip: Pose2CLIP reads the 15 humanoid bodies ({', '.join(HUMANOID15_FAMILY)}), "
+        if config.env not in pose2clip_embodiments():
+            readable = ", ".join(pose2clip_embodiments())
+            raise ValueError(f"--pose2clip: Pose2CLIP reads the 15 humanoid bodies ({readable}), "
                              f"not {config.env!r}; use --rv render for other embodiments")
         from pose2clip.model.network import Pose2CLIP
 
@@ -125,8 +126,9 @@ def build_reward(args: RewardArgs, config: PPOConfig, run_dir: Path) -> RewardSe
     if args.save_poses_every:
         from grove_rl.rollouts.poses import RolloutPoseRecorder
 
-        if config.env not in HUMANOID15_FAMILY:
-            raise ValueError(f"--save-poses-every: rollout poses are humanoid15's ({', '.join(HUMANOID15_FAMILY)}), "
+        if config.env not in pose2clip_embodiments():
+            readable = ", ".join(pose2clip_embodiments())
+            raise ValueError(f"--save-poses-every: rollout poses are humanoid15's ({readable}), "
                              f"not {config.env!r}")
         from grove_rl.llm.api import constants_for
 

@@ -13,7 +13,7 @@ ratings CSV and the rating page. Bad files raise ``PoseDataError`` naming the fi
 and, for the CSV, the line.
 
 The shipped set (``datasets/eval/`` of the checkout) is written by ``build_eval_set``
-(``python -m pose2clip.eval.evalset``): the key poses of ``pose2clip.eval.key_poses``, then
+(``python -m pose2clip.eval.evalset``): the key poses of ``pose2clip.sources.key_poses``, then
 ``CMU_FRAMES`` frames of the shipped CMU take, and the texts of ``EVAL_TEXTS``.
 """
 
@@ -33,7 +33,7 @@ import numpy as np
 
 from pose2clip.checkout import find_in_checkout
 from pose2clip.eval.csvtext import has_visible_character, read_csv_text
-from pose2clip.eval.key_poses import key_poses
+from pose2clip.sources.key_poses import key_poses
 from pose2clip.formats.atomic import write_text_atomic
 from pose2clip.formats.canonical import POSE_FIELDS, PoseSequence, root_height
 from pose2clip.formats.errors import PoseDataError

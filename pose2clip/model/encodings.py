@@ -17,9 +17,10 @@ SMPL rest pose).
     (``R[:, 0], R[:, 1]``, 6 values per joint, continuous, no wrap-around), then the root height.
 
 ``amp15_euler`` (45-D) and ``amp15_rot6d`` (90-D)
-    The 15-body humanoid of grove_rl, in its body order. Each body's local rotation (relative
-    to its parent body; the pelvis relative to the world) is the product, parent first, of the
-    local rotations of the SMPL joints it spans (:data:`AMP15_SMPL_JOINTS`):
+    The 15-body humanoid (:mod:`pose2clip.humanoid.body`, which holds these tables), in its body
+    order. Each body's local rotation (relative to its parent body; the pelvis relative to the
+    world) is the product, parent first, of the local rotations of the SMPL joints it spans
+    (:data:`AMP15_SMPL_JOINTS`):
 
     ==================  ============  =======================================
     body                parent body   SMPL joints composed (parent first)
@@ -49,7 +50,7 @@ SMPL rest pose).
     A simulated body's rotation must be given relative to its parent body in the same frames
     (y-up, the body facing +z, its left at +x, rest pose = SMPL's T-pose) to produce the same
     vector; :func:`encode_rotations` turns such rotation matrices (torch) into the encoding, and
-    :mod:`grove_rl.body_map` does it for grove_rl's humanoid15 (both directions).
+    :mod:`pose2clip.humanoid.body_map` does it for the simulated humanoid15 (both directions).
 
 ``grove_calm15_euler`` (45-D) and ``grove_smpl24_euler_height`` (73-D): the GROVE authors' released models
     The inputs the authors' released models were trained with (docs/model.md, "The authors'
@@ -82,47 +83,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pose2clip.formats.canonical import PoseSequence
+from pose2clip.humanoid.body import AMP15_BODY_NAMES, AMP15_SMPL_JOINTS
 from pose2clip.rotations import axis_angle_to_matrix, matrix_to_euler, matrix_to_rot6d
 from pose2clip.skeleton import NUM_BODY_JOINTS, SMPL_JOINT_NAMES, joint_index, rest_joints
 
 if TYPE_CHECKING:  # torch is imported on first use: the `pose2clip` command starts without it
     import torch
-
-AMP15_BODY_NAMES: tuple[str, ...] = (
-    "pelvis", "torso", "head",
-    "right_upper_arm", "right_lower_arm", "right_hand",
-    "left_upper_arm", "left_lower_arm", "left_hand",
-    "right_thigh", "right_shin", "right_foot",
-    "left_thigh", "left_shin", "left_foot",
-)
-
-#: Parent body of each body of the 15-body humanoid (None for the pelvis).
-AMP15_PARENT_BODIES: dict[str, str | None] = {
-    "pelvis": None, "torso": "pelvis", "head": "torso",
-    "right_upper_arm": "torso", "right_lower_arm": "right_upper_arm", "right_hand": "right_lower_arm",
-    "left_upper_arm": "torso", "left_lower_arm": "left_upper_arm", "left_hand": "left_lower_arm",
-    "right_thigh": "pelvis", "right_shin": "right_thigh", "right_foot": "right_shin",
-    "left_thigh": "pelvis", "left_shin": "left_thigh", "left_foot": "left_shin",
-}
-
-#: For each body of the 15-body humanoid, the SMPL joints whose local rotations it composes.
-AMP15_SMPL_JOINTS: dict[str, tuple[str, ...]] = {
-    "pelvis": ("pelvis",),
-    "torso": ("spine1", "spine2", "spine3"),
-    "head": ("neck", "head"),
-    "right_upper_arm": ("right_collar", "right_shoulder"),
-    "right_lower_arm": ("right_elbow",),
-    "right_hand": ("right_wrist", "right_hand"),
-    "left_upper_arm": ("left_collar", "left_shoulder"),
-    "left_lower_arm": ("left_elbow",),
-    "left_hand": ("left_wrist", "left_hand"),
-    "right_thigh": ("right_hip",),
-    "right_shin": ("right_knee",),
-    "right_foot": ("right_ankle", "right_foot"),
-    "left_thigh": ("left_hip",),
-    "left_shin": ("left_knee",),
-    "left_foot": ("left_ankle", "left_foot"),
-}
 
 #: The SMPL joints of the GROVE authors' 45-input model, in its input order (pelvis, left hip, knee, foot, right
 #: hip, knee, foot, spine1, head, left shoulder, elbow, hand, right shoulder, elbow, hand).

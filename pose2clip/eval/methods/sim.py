@@ -1,17 +1,18 @@
-"""The simulator render of the evaluation: grove_rl's humanoid15 as MuJoCo shows it, five views.
+"""The simulator render of the evaluation: humanoid15 as MuJoCo shows it, five views.
 
-Each canonical pose is fitted to humanoid15 by :func:`grove_rl.body_map.canonical_to_qpos`
-(its capsules, joint ranges and clipping), placed with its lowest geom on the floor, and
-rendered by :class:`pose2clip.render.mujoco_backend.MujocoSceneViews`: MuJoCo's own renderer
-with the model's own lights, floor, field of view (MuJoCo's default 45 degrees) and look, a
-free camera at the rig's distance, level with the rig's target height, orbiting the body by
-the rig's five yaws. That is what a simulator's default camera shows, the "simulator render +
-CLIP" baseline of the GROVE paper.
+Each canonical pose is fitted to humanoid15 by the body map
+(:func:`pose2clip.humanoid.body_map.rotations_to_qpos`: its capsules, joint ranges and
+clipping), placed with its lowest geom on the floor, and rendered by
+:class:`pose2clip.render.mujoco_backend.MujocoSceneViews`: MuJoCo's own renderer with the
+model's own lights, floor, field of view (MuJoCo's default 45 degrees) and look, a free camera
+at the rig's distance, level with the rig's target height, orbiting the body by the rig's five
+yaws (:mod:`pose2clip.humanoid.views`). That is what a simulator's default camera shows, the
+"simulator render + CLIP" baseline of the GROVE paper.
 
-:func:`project_points` is that camera as a pinhole model (pixel coordinates of world points),
-used to frame the figure (:meth:`SimRenders.figure_boxes`, for the red-circle visual prompt)
-and to give the true 2-D joints of the renders (:meth:`SimRenders.joints_2d`, for the
-realism probe).
+:func:`pose2clip.humanoid.views.project_points` is that camera as a pinhole model (pixel
+coordinates of world points), used to frame the figure (:meth:`SimRenders.figure_boxes`, for
+the red-circle visual prompt) and to give the true 2-D joints of the renders
+(:meth:`SimRenders.joints_2d`, for the realism probe).
 """
 
 from __future__ import annotations
@@ -21,45 +22,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from pose2clip.humanoid.body import JOINT_BODIES
+from pose2clip.humanoid.views import FRONT_AZIMUTH_DEG, LOOKAT, project_points, view_azimuths
 from pose2clip.render import rig
-
-FRONT_AZIMUTH_DEG = 180.0  # humanoid15 faces +x; MuJoCo's free camera at azimuth 180 looks along -x
-LOOKAT = np.array([0.0, 0.0, rig.CAMERA_TARGET[1]])  # the rig's target: on the vertical axis, 0.95 m up
-#: humanoid15 bodies whose frame origin is a joint the realism probe looks for (shoulder, elbow,
-#: wrist, hip, knee, ankle; the body's frame origin is its proximal joint, see assets/humanoid15.xml).
-JOINT_BODIES: dict[str, str] = {
-    "left_shoulder": "left_upper_arm", "right_shoulder": "right_upper_arm",
-    "left_elbow": "left_lower_arm", "right_elbow": "right_lower_arm",
-    "left_wrist": "left_hand", "right_wrist": "right_hand",
-    "left_hip": "left_thigh", "right_hip": "right_thigh",
-    "left_knee": "left_shin", "right_knee": "right_shin",
-    "left_ankle": "left_foot", "right_ankle": "right_foot",
-}
-
-
-def view_azimuths() -> np.ndarray:
-    """Free-camera azimuth (degrees) of each rig view: turning the body by +yaw is orbiting the camera by -yaw."""
-    return FRONT_AZIMUTH_DEG - np.asarray(rig.VIEW_YAWS_DEG)
-
-
-def project_points(points: np.ndarray, azimuth_deg: float, fovy_deg: float, image_size: int,
-                   lookat: np.ndarray = LOOKAT, distance: float = rig.CAMERA_DISTANCE,
-                   elevation_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates (..., 2) (x right, y down, pixel centres at +0.5) and depths (...) of world points (..., 3).
-
-    MuJoCo's free camera: forward ``(cos e cos a, cos e sin a, sin e)``, up ``(-sin e cos a,
-    -sin e sin a, cos e)``, placed at ``lookat - distance * forward``; a square image whose
-    vertical field of view is ``fovy_deg``.
-    """
-    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
-    forward = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-    up = np.array([-np.sin(e) * np.cos(a), -np.sin(e) * np.sin(a), np.cos(e)])
-    right = np.cross(forward, up)
-    rel = np.asarray(points, np.float64) - (np.asarray(lookat, np.float64) - distance * forward)
-    depth = rel @ forward
-    focal = 0.5 * image_size / np.tan(np.radians(fovy_deg) / 2)
-    xy = np.stack([0.5 * image_size + focal * (rel @ right) / depth, 0.5 * image_size - focal * (rel @ up) / depth], -1)
-    return xy, depth
 
 
 def pose_digest(poses: Mapping[str, np.ndarray]) -> str:
@@ -87,7 +52,7 @@ class SimRenders:
         select_mujoco_gl(platform)
         import mujoco
 
-        from grove_rl.body_map import humanoid15_model
+        from pose2clip.humanoid.body_map import humanoid15_model
 
         self._mj = mujoco
         self.model = humanoid15_model()  # the body map's compiled model, read here, never changed
@@ -105,10 +70,11 @@ class SimRenders:
             return self._cache[key]
         from tqdm import tqdm
 
-        from grove_rl.body_map import canonical_to_qpos
+        from pose2clip.humanoid.body_map import rotations_to_qpos
+        from pose2clip.model.encodings import pose_rotations
 
         mj, model, data = self._mj, self.model, self.data
-        qpos = canonical_to_qpos(poses).qpos
+        qpos = rotations_to_qpos(pose_rotations(poses, "amp15", "cpu").numpy()).qpos
         joint_ids = [model.body(b).id for b in JOINT_BODIES.values()]
         images, boxes, joints = [], [], []
         for q in tqdm(qpos, desc="simulator renders", unit="pose", disable=not self.progress, leave=False):

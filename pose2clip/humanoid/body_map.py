@@ -1,8 +1,9 @@
 """The humanoid15 <-> SMPL body map: canonical poses to MuJoCo joint positions, and back.
 
-One definition of the bodies: humanoid15's bodies, their order and their parents *are* the
-``amp15`` encoding's tables in :mod:`pose2clip.model.encodings` (``AMP15_BODY_NAMES``,
-``AMP15_PARENT_BODIES``, ``AMP15_SMPL_JOINTS``: which SMPL joints each body composes).
+The bodies, their order and parents, which SMPL joints each body composes (the ``amp15``
+encodings' tables), the frames and the MJCF are :mod:`pose2clip.humanoid.body`'s. The functions
+here take rotations, positions and body names (numpy or torch), never a simulator's state class:
+grove_rl's ``BodyState`` is read by thin adapters in :mod:`grove_rl.envs.humanoid15`.
 
 Frames. The canonical SMPL world is y-up with the body facing +z and its left at +x; MuJoCo's
 is z-up with the humanoid facing +x and its left at +y. :data:`SMPL_TO_MUJOCO` (``C``) takes
@@ -19,7 +20,8 @@ both relative to the parent body. The SMPL rest pose is the humanoid's rest post
 
 Directions:
 
-- :func:`canonical_to_qpos`: canonical poses -> ``qpos`` of ``assets/humanoid15.xml``. The
+- :func:`rotations_to_qpos`: the amp15 local rotations of canonical poses
+  (:func:`pose2clip.model.encodings.pose_rotations`) -> ``qpos`` of ``assets/humanoid15.xml``. The
   free joint gets the pelvis orientation (the canonical heading: facing +x) and a height that
   puts the lowest geom on the floor; each body's hinges (in MJCF order, composed as intrinsic
   Euler angles about their axes) are fitted to ``M_b``: three hinges exactly (of the two Euler
@@ -29,14 +31,16 @@ Directions:
   reports the clipping per hinge and the angle per body between the SMPL rotation and what the
   hinges show (``residual``): the elbows and knees bend only, the ankles do not turn about
   the shin, the hands have no joints at all.
-- :func:`body_state_rotations` / :func:`encode_body_state`: a ``BodyState`` (world quaternions
-  of the 15 bodies) -> the SMPL local rotations above, the pelvis's heading removed as in
-  canonical poses -> any ``amp15_*`` encoding, batched in torch on the state's device; the
-  vector Pose2CLIP reads, with the training data's conventions; the SMPL-joint encodings
-  (``smpl24_*``, ``grove_*``) through :func:`body_state_smpl_rotations` (each body's rotation
-  shared among its SMPL joints, as below) and :func:`body_state_root_height`.
-- :func:`body_state_to_poses`: a ``BodyState`` -> canonical poses (each body's rotation shared
+- :func:`world_to_smpl_rotations`: world quaternions of the 15 bodies (a simulator's state) ->
+  the SMPL local rotations above, the pelvis's heading removed as in canonical poses, batched in
+  torch on the quaternions' device: what the ``amp15_*`` encodings write, with the training
+  data's conventions; the SMPL-joint encodings (``smpl24_*``, ``grove_*``) read
+  :func:`world_to_shared_smpl_rotations` (each body's rotation shared among its SMPL joints, as
+  below) and :func:`smpl_root_height`.
+- :func:`world_to_poses`: world quaternions -> canonical poses (each body's rotation shared
   among its SMPL joints, :data:`JOINT_SHARES`), for rendering simulated poses as SMPL bodies.
+- :func:`qpos_to_world`: joint positions -> the bodies' world positions and quaternions, by
+  MuJoCo's kinematics on the humanoid's model alone (no environment).
 
 docs/grove_rl.md ("The body map") has the measured round-trip errors.
 """
@@ -50,15 +54,15 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from grove_rl.envs.embodiments import HUMANOID15_BODIES, get_embodiment
 from pose2clip.formats.canonical import PoseSequence, canonicalize, root_height
-from pose2clip.model.encodings import (
-    AMP15_PARENT_BODIES,
+from pose2clip.humanoid.body import (
     AMP15_SMPL_JOINTS,
-    PoseMapping,
-    encode_rotations,
-    get_encoding,
-    pose_rotations,
+    HUMANOID15_BODIES,
+    HUMANOID15_PARENTS,
+    JOINT_SHARES,
+    MODEL_PATH,
+    REST_TURN_DEG,
+    SMPL_TO_MUJOCO,
 )
 from pose2clip.rotations import (
     aim_angle,
@@ -77,34 +81,6 @@ from pose2clip.skeleton import NUM_BODY_JOINTS, SMPL_JOINT_NAMES, joint_index
 
 if TYPE_CHECKING:
     import torch
-
-    from grove_rl.envs.body_state import BodyState
-
-#: Parent of each humanoid15 body, by index into HUMANOID15_BODIES (-1: the world).
-HUMANOID15_PARENTS: tuple[int, ...] = tuple(
-    -1 if AMP15_PARENT_BODIES[b] is None else HUMANOID15_BODIES.index(AMP15_PARENT_BODIES[b]) for b in HUMANOID15_BODIES
-)
-
-#: Columns: MuJoCo coordinates of SMPL's x (left), y (up) and z (forward) axes.
-SMPL_TO_MUJOCO = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-
-#: Turn (degrees about SMPL's forward axis z) from a body's T-pose frame to its rest-posture frame.
-REST_TURN_DEG: dict[str, float] = {
-    "left_upper_arm": -90.0, "left_lower_arm": -90.0, "left_hand": -90.0,  # the left arm from +x down to -y
-    "right_upper_arm": 90.0, "right_lower_arm": 90.0, "right_hand": 90.0,  # the right arm from -x down to -y
-}
-
-#: Share of a body's rotation (same axis, fraction of the angle) given to each of its SMPL
-#: joints when going back to a canonical pose; the spine and neck bend evenly, the collars,
-#: toes and SMPL's hand joints keep their rest rotation. Bodies of one joint give it all.
-JOINT_SHARES: dict[str, tuple[float, ...]] = {
-    "torso": (1 / 3, 1 / 3, 1 / 3),
-    "head": (0.5, 0.5),
-    "right_upper_arm": (0.0, 1.0), "left_upper_arm": (0.0, 1.0),
-    "right_hand": (1.0, 0.0), "left_hand": (1.0, 0.0),
-    "right_foot": (1.0, 0.0), "left_foot": (1.0, 0.0),
-}
-
 
 def body_frames() -> tuple[np.ndarray, np.ndarray]:
     """``F_b`` of every body and of its parent (15, 3, 3) each: SMPL rest frame -> MuJoCo rest frame."""
@@ -131,7 +107,7 @@ class Hinge:
 @lru_cache(maxsize=1)
 def humanoid15_model() -> mujoco.MjModel:
     """The humanoid15 MJCF compiled as it ships (no sensors added; the qpos layout of the environments)."""
-    return mujoco.MjModel.from_xml_path(str(get_embodiment("humanoid15").model_path))
+    return mujoco.MjModel.from_xml_path(str(MODEL_PATH))
 
 
 @lru_cache(maxsize=1)
@@ -155,7 +131,7 @@ def hinges() -> tuple[Hinge, ...]:
 
 @dataclass(frozen=True)
 class HumanoidPose:
-    """Canonical poses fitted to humanoid15 by :func:`canonical_to_qpos`.
+    """Canonical poses fitted to humanoid15 by :func:`rotations_to_qpos`.
 
     Attributes:
         qpos: (N, nq) joint positions of the MJCF (free root: position, quaternion w x y z).
@@ -256,19 +232,22 @@ def _lowest_point(model: mujoco.MjModel, data: mujoco.MjData) -> float:
     return float(lowest)
 
 
-def canonical_to_qpos(poses: PoseSequence | PoseMapping, on_ground: bool = True) -> HumanoidPose:
-    """Fit canonical poses to humanoid15: its ``qpos`` showing each pose (module docstring).
+def rotations_to_qpos(smpl_local: np.ndarray, on_ground: bool = True) -> HumanoidPose:
+    """Fit poses to humanoid15: its ``qpos`` showing each pose (module docstring).
 
     Args:
-        poses: a PoseSequence or a mapping with ``root_orient (N,3)`` and ``body_pose (N,21,3)``
-            (as for :func:`pose2clip.model.encodings.encode_poses_torch`).
+        smpl_local: (N, 15, 3, 3) SMPL local rotations of the 15 bodies, the pelvis's in the
+            canonical world (:func:`pose2clip.model.encodings.pose_rotations` of canonical poses
+            with ``bodies="amp15"``).
         on_ground: lift each pose so that its lowest geom touches the floor (z = 0); otherwise
             the pelvis stays at the model's rest height.
 
     Returns the joint positions with the clipping and the per-body residual.
     """
+    smpl_local = np.asarray(smpl_local, np.float64)
+    if smpl_local.ndim != 4 or smpl_local.shape[1:] != (len(HUMANOID15_BODIES), 3, 3):
+        raise ValueError(f"rotations: expected shape (N, {len(HUMANOID15_BODIES)}, 3, 3), found {smpl_local.shape}")
     model = humanoid15_model()
-    smpl_local = pose_rotations(poses, "amp15", "cpu").numpy()
     frames, parent_frames = body_frames()
     local = parent_frames @ smpl_local @ np.swapaxes(frames, -1, -2)  # MuJoCo local rotations
     n = len(local)
@@ -306,30 +285,39 @@ def _frames_on(device: "torch.device", dtype: "torch.dtype") -> tuple["torch.Ten
         return tuple(torch.as_tensor(f, dtype=dtype, device=device) for f in body_frames())
 
 
-def mujoco_local_rotations(state: "BodyState") -> "torch.Tensor":
+def check_bodies(body_names: tuple[str, ...]) -> None:
+    """Raise ValueError unless ``body_names`` are humanoid15's bodies in their order (the quaternions' body axis)."""
+    if tuple(body_names) != HUMANOID15_BODIES:
+        raise ValueError(f"body_state: expected humanoid15's bodies {HUMANOID15_BODIES}, found {body_names}")
+
+
+def mujoco_local_rotations(quat: "torch.Tensor", body_names: tuple[str, ...] = HUMANOID15_BODIES) -> "torch.Tensor":
     """Rotation matrices (N, 15, 3, 3), float64, of each humanoid15 body relative to its parent
     body (the world for the pelvis), in MuJoCo's frames: identity at the rest posture; for a body
-    with hinges x, y, z, ``Rx @ Ry @ Rz`` of its joint angles (signed by the hinge axes)."""
+    with hinges x, y, z, ``Rx @ Ry @ Rz`` of its joint angles (signed by the hinge axes).
+
+    ``quat``: (N, 15, 4) world orientations (w, x, y, z) of the bodies ``body_names`` (humanoid15's).
+    """
     import torch
 
-    if state.body_names != HUMANOID15_BODIES:
-        raise ValueError(f"body_state: expected humanoid15's bodies {HUMANOID15_BODIES}, found {state.body_names}")
-    world = quat_to_matrix(state.quat.to(torch.float64))
+    check_bodies(body_names)
+    world = quat_to_matrix(quat.to(torch.float64))
     eye = torch.eye(3, dtype=world.dtype, device=world.device).expand(len(world), 1, 3, 3)
     parents = torch.cat([eye, world], dim=1)[:, [p + 1 for p in HUMANOID15_PARENTS]]
     return parents.transpose(-1, -2) @ world
 
 
-def body_state_rotations(state: "BodyState") -> "torch.Tensor":
-    """SMPL local rotations (N, 15, 3, 3), float64, of simulated humanoid15 poses (torch, state's device).
+def world_to_smpl_rotations(quat: "torch.Tensor", body_names: tuple[str, ...] = HUMANOID15_BODIES) -> "torch.Tensor":
+    """SMPL local rotations (N, 15, 3, 3), float64, of simulated humanoid15 poses (torch, the quaternions' device).
 
-    ``L_b = F_parent^T @ M_b @ F_b`` for the MuJoCo local rotations ``M_b`` (module docstring);
-    the pelvis's is its canonical orientation, the heading removed as in canonical poses. These
-    are the rotations :func:`pose2clip.model.encodings.pose_rotations` gives for canonical poses.
+    ``L_b = F_parent^T @ M_b @ F_b`` for the MuJoCo local rotations ``M_b`` (module docstring) of
+    the world quaternions ``quat`` (N, 15, 4); the pelvis's is its canonical orientation, the
+    heading removed as in canonical poses. These are the rotations
+    :func:`pose2clip.model.encodings.pose_rotations` gives for canonical poses.
     """
     import torch
 
-    local = mujoco_local_rotations(state)
+    local = mujoco_local_rotations(quat, body_names)
     frames, parent_frames = _frames_on(local.device, local.dtype)
     smpl = parent_frames.transpose(-1, -2) @ local @ frames
     return torch.cat([remove_heading(smpl[:, :1]), smpl[:, 1:]], dim=1)
@@ -350,16 +338,17 @@ def _share_table(device: "torch.device", dtype: "torch.dtype") -> "torch.Tensor"
         return torch.as_tensor(table, dtype=dtype, device=device)
 
 
-def body_state_smpl_rotations(state: "BodyState") -> "torch.Tensor":
-    """SMPL local rotations (N, 24, 3, 3), float64, of simulated humanoid15 poses (torch, on the state's device).
+def world_to_shared_smpl_rotations(quat: "torch.Tensor",
+                                   body_names: tuple[str, ...] = HUMANOID15_BODIES) -> "torch.Tensor":
+    """SMPL local rotations (N, 24, 3, 3), float64, of simulated humanoid15 poses (torch, the quaternions' device).
 
-    Each body's rotation (:func:`body_state_rotations`) shared among its SMPL joints by
+    Each body's rotation (:func:`world_to_smpl_rotations`) shared among its SMPL joints by
     :data:`JOINT_SHARES`, the joints no body drives at rest: the rotations of
-    :func:`body_state_to_poses`'s canonical poses, without leaving the device.
+    :func:`world_to_poses`'s canonical poses, without leaving the device.
     """
     import torch
 
-    rotvec = matrix_to_axis_angle(body_state_rotations(state))
+    rotvec = matrix_to_axis_angle(world_to_smpl_rotations(quat, body_names))
     table = _share_table(rotvec.device, rotvec.dtype)
     return axis_angle_to_matrix(torch.einsum("jb,nbk->njk", table, rotvec))
 
@@ -370,37 +359,19 @@ def _height_scale() -> float:
     zeros = np.zeros((1, 3))
     rest = canonicalize(PoseSequence(zeros, np.zeros((1, NUM_BODY_JOINTS, 3)), zeros, source="rest", sequence="rest",
                                      fps=30.0), up="y")
-    standing = canonical_to_qpos(rest).qpos[0, 2]
+    standing = rotations_to_qpos(np.tile(np.eye(3), (1, len(HUMANOID15_BODIES), 1, 1))).qpos[0, 2]
     return float(root_height(rest.transl)[0] / standing)
 
 
-def body_state_root_height(state: "BodyState") -> "torch.Tensor":
-    """Pelvis heights (N,) float64 of simulated poses in SMPL's scale: the pelvis's z times :func:`_height_scale`.
+def smpl_root_height(pelvis_z: "torch.Tensor") -> "torch.Tensor":
+    """Pelvis heights (N,) float64 of simulated poses in SMPL's scale: the pelvis's z (N,) times :func:`_height_scale`.
 
     The ``*_height`` encodings' last value; the floor is at z = 0. (An approximation: the
     canonical pose of the state would put the SMPL body's lowest point on the ground instead.)
     """
     import torch
 
-    return state.pos[:, 0, 2].to(torch.float64) * _height_scale()
-
-
-def encode_body_state(state: "BodyState", encoding: str = "amp15_euler") -> "torch.Tensor":
-    """The pose encoding (N, dim) float32 of simulated humanoid15 poses, on the state's device.
-
-    ``amp15_*``: equal to :func:`pose2clip.model.encodings.encode_poses_torch` of the same poses
-    as canonical SMPL poses (same bodies, joint map, frames, heading removal and Euler order).
-    The SMPL-joint encodings (``smpl24_*``, ``grove_*``) read :func:`body_state_smpl_rotations`
-    (each body's rotation shared among its joints) and, with height, :func:`body_state_root_height`.
-    """
-    import torch
-
-    spec = get_encoding(encoding)
-    if spec.bodies == "amp15":
-        return encode_rotations(body_state_rotations(state), encoding).to(torch.float32)
-    rotations = body_state_smpl_rotations(state)
-    height = body_state_root_height(state).to(rotations.device) if spec.uses_height else None
-    return encode_rotations(rotations, encoding, height).to(torch.float32)
+    return pelvis_z.to(torch.float64) * _height_scale()
 
 
 def rotations_to_pose(rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -423,7 +394,7 @@ def rotations_to_pose(rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def hinge_angles_to_poses(angles: np.ndarray, sequence: str = "humanoid15", fps: float = 30.0) -> PoseSequence:
     """Canonical SMPL poses of humanoid15 at hinge angles ``angles`` (N, 26; radians, :func:`hinges` order), pelvis upright.
 
-    The poses :func:`body_state_to_poses` gives for those joint positions, without a simulator:
+    The poses :func:`world_to_poses` gives for those joint positions, without a simulator:
     each body's hinges composed as in the MJCF, the frames of the module docstring, the feet put
     on the ground.
     """
@@ -443,17 +414,40 @@ def hinge_angles_to_poses(angles: np.ndarray, sequence: str = "humanoid15", fps:
                                      fps=fps), up="y")
 
 
-def body_state_to_poses(state: "BodyState", sequence: str = "humanoid15", fps: float = 30.0) -> PoseSequence:
-    """Canonical SMPL poses (y-up, heading removed, feet on the ground) of simulated humanoid15 poses."""
-    root_orient, body_pose = rotations_to_pose(body_state_rotations(state).cpu().numpy())
+def world_to_poses(quat: "torch.Tensor", body_names: tuple[str, ...] = HUMANOID15_BODIES,
+                   sequence: str = "humanoid15", fps: float = 30.0) -> PoseSequence:
+    """Canonical SMPL poses (y-up, heading removed, feet on the ground) of simulated humanoid15 poses.
+
+    ``quat``: (N, 15, 4) world orientations (w, x, y, z) of the bodies ``body_names``.
+    """
+    root_orient, body_pose = rotations_to_pose(world_to_smpl_rotations(quat, body_names).cpu().numpy())
     n = len(root_orient)
     seq = PoseSequence(root_orient, body_pose, np.zeros((n, 3)), source="grove_rl", sequence=sequence, fps=fps)
     return canonicalize(seq, up="y")
 
 
+def qpos_to_world(qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (N, 15, 3) and orientations (N, 15, 4; w, x, y, z) of the bodies at joint positions ``qpos``.
+
+    ``qpos``: (N, nq). MuJoCo's kinematics on :func:`humanoid15_model` (the body frames, as an environment's body
+    sensors report them), float64, in :data:`HUMANOID15_BODIES` order; no environment is built.
+    """
+    model = humanoid15_model()
+    qpos = np.asarray(qpos, np.float64)
+    if qpos.ndim != 2 or qpos.shape[1] != model.nq:
+        raise ValueError(f"qpos: expected shape (N, {model.nq}), found {qpos.shape}")
+    ids = [model.body(name).id for name in HUMANOID15_BODIES]
+    data = mujoco.MjData(model)
+    pos, quat = np.zeros((len(qpos), len(ids), 3)), np.zeros((len(qpos), len(ids), 4))
+    for row, q in enumerate(qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        pos[row], quat[row] = data.xpos[ids], data.xquat[ids]
+    return pos, quat
+
+
 __all__ = [
-    "HUMANOID15_BODIES", "HUMANOID15_PARENTS", "SMPL_TO_MUJOCO", "REST_TURN_DEG", "JOINT_SHARES", "Hinge",
-    "HumanoidPose", "body_frames", "body_state_root_height", "body_state_rotations", "body_state_smpl_rotations",
-    "body_state_to_poses", "canonical_to_qpos",
-    "encode_body_state", "hinge_angles_to_poses", "hinges", "humanoid15_model", "mujoco_local_rotations", "rotations_to_pose",
+    "Hinge", "HumanoidPose", "body_frames", "check_bodies", "hinge_angles_to_poses", "hinges", "humanoid15_model",
+    "mujoco_local_rotations", "qpos_to_world", "rotations_to_pose", "rotations_to_qpos", "smpl_root_height",
+    "world_to_poses", "world_to_shared_smpl_rotations", "world_to_smpl_rotations",
 ]

@@ -1,4 +1,4 @@
-"""Named key poses, authored joint by joint: evaluation poses and grove_rl goal poses.
+"""Named key poses, authored joint by joint: a pose source for the evaluation set and grove_rl's goal poses.
 
 Each key pose is a set of joint angles in degrees, written per SMPL body joint (names of
 ``pose2clip.skeleton.SMPL_JOINT_NAMES``) as Euler ``'xyz'`` angles ``(x, y, z)`` relative to
@@ -14,8 +14,8 @@ own Euler angles in the world (x > 0 tips the whole body forward about the pelvi
 
 ``key_pose(name)`` turns a pose into one canonical frame (``canonicalize``: heading removed,
 feet on the ground), sequence name ``key/NAME``. ``KEY_POSES[name].meaning`` says what each
-pose is; docs/eval.md shows them rendered (``python -m pose2clip.eval.key_poses --sheet
-docs/img/key_poses.png`` makes that picture).
+pose is; ``python -m pose2clip.sources.key_poses`` lists them; docs/eval.md shows them
+rendered (``python -m pose2clip.render.key_pose_sheet docs/img/key_poses.png`` makes that picture).
 """
 
 from __future__ import annotations
@@ -23,17 +23,12 @@ from __future__ import annotations
 import argparse
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pose2clip.formats.canonical import PoseSequence, canonicalize
 from pose2clip.rotations import euler_to_matrix, matrix_to_axis_angle
 from pose2clip.skeleton import NUM_BODY_JOINTS, joint_index
-
-if TYPE_CHECKING:
-    from PIL import Image
 
 Euler = tuple[float, float, float]
 """Euler 'xyz' angles in degrees (see the module docstring)."""
@@ -193,66 +188,12 @@ def key_poses(names: Sequence[str] = KEY_POSE_NAMES) -> list[PoseSequence]:
     return [key_pose(name) for name in names]
 
 
-SHEET_VIEWS: tuple[int, ...] = (0, 2)
-"""Views of the contact sheet: indices into ``pose2clip.render.rig.VIEW_YAWS_DEG`` (front, right side)."""
-SHEET_CROP = (0.1, 0.9)
-"""Horizontal part of each render the sheet keeps (fractions of the width: 2 m around the body's axis)."""
-
-
-def key_pose_sheet(names: Sequence[str] = KEY_POSE_NAMES, columns: int = 4, view_size: int = 160) -> "Image.Image":
-    """A PIL image of the key poses rendered with the mannequin (pyrender, OSMesa): front and side views.
-
-    Each cell shows ``SHEET_VIEWS`` of one pose side by side, each the ``SHEET_CROP`` part of the
-    default 224-pixel render scaled to ``view_size`` pixels high, with the pose's name above them.
-    """
-    from pose2clip.gl import prepare_gl
-
-    prepare_gl()
-    from PIL import Image, ImageDraw
-
-    from pose2clip.render.views import RenderSpec, ViewRenderer
-
-    renderer = ViewRenderer(RenderSpec())
-    try:
-        images = [renderer.render(seq.arrays())[0] for seq in key_poses(names)]
-    finally:
-        renderer.close()
-    label_h = 14
-    size = images[0].shape[2]
-    left, right = (round(f * size) for f in SHEET_CROP)
-    tile_w = round(view_size * (right - left) / size)
-    cell_w, cell_h = tile_w * len(SHEET_VIEWS), view_size + label_h
-    rows = -(-len(names) // columns)
-    sheet = Image.new("RGB", (columns * cell_w, rows * cell_h), "white")
-    draw = ImageDraw.Draw(sheet)
-    for k, (name, views) in enumerate(zip(names, images, strict=True)):
-        x, y = (k % columns) * cell_w, (k // columns) * cell_h
-        for v, view in enumerate(SHEET_VIEWS):
-            tile = Image.fromarray(views[view][:, left:right]).resize((tile_w, view_size), Image.Resampling.LANCZOS)
-            sheet.paste(tile, (x + v * tile_w, y + label_h))
-        draw.text((x + 3, y + 1), name, fill="black")
-    return sheet
-
-
-def save_key_pose_sheet(path: str | Path, colours: int = 64) -> Path:
-    """Write the contact sheet of every key pose as a palette PNG of ``colours`` colours (small, for docs)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    key_pose_sheet().quantize(colours, dither=0).save(path, optimize=True)
-    return path
-
-
 def main(argv: list[str] | None = None) -> None:
-    """Command line: list the key poses, or write their contact sheet (``--sheet PATH``)."""
+    """Command line: list the key poses, one ``name: meaning`` a line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sheet", type=Path, help="write the contact sheet PNG here")
-    args = parser.parse_args(argv)
-    if args.sheet is None:
-        for name in KEY_POSE_NAMES:
-            print(f"{name}: {KEY_POSES[name].meaning}")
-        return
-    path = save_key_pose_sheet(args.sheet)
-    print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
+    parser.parse_args(argv)
+    for name in KEY_POSE_NAMES:
+        print(f"{name}: {KEY_POSES[name].meaning}")
 
 
 if __name__ == "__main__":
