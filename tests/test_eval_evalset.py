@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pose2clip.eval import evalset, key_poses
+from pose2clip.eval import evalset
 from pose2clip.eval.evalset import (
     EVAL_TEXTS,
     build_eval_set,
@@ -21,12 +21,14 @@ from pose2clip.eval.evalset import (
     write_eval_poses,
     write_texts,
 )
-from pose2clip.eval.key_poses import KEY_POSE_NAMES, KEY_POSES, KeyPose, key_pose, key_pose_angles
 from pose2clip.formats.canonical import root_height, surface_min_height
 from pose2clip.formats.errors import PoseDataError
 from pose2clip.formats.posefile import load_pose_file, save_pose_file
+from pose2clip.render import key_pose_sheet
 from pose2clip.rotations import axis_angle_to_matrix, euler_to_matrix
 from pose2clip.skeleton import SMPL_JOINT_NAMES, forward_kinematics, joint_index
+from pose2clip.sources import key_poses
+from pose2clip.sources.key_poses import KEY_POSE_NAMES, KEY_POSES, KeyPose, key_pose, key_pose_angles
 from pose2clip.testing.generator import JOINT_LIMITS_DEG, random_poses
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -223,7 +225,7 @@ def test_the_bow_is_a_right_angle_within_the_stated_tolerance(joints):
 
 
 def test_the_contact_sheet_shows_each_pose_in_its_cell():
-    sheet = key_poses.key_pose_sheet(("t_pose", "bow", "squat"), columns=2, view_size=64)
+    sheet = key_pose_sheet.key_pose_sheet(("t_pose", "bow", "squat"), columns=2, view_size=64)
     tile_w = round(64 * 0.8)
     assert sheet.size == (2 * 2 * tile_w, 2 * (64 + 14))
     pixels = np.asarray(sheet)
@@ -243,7 +245,7 @@ def test_the_docs_contact_sheet_is_small_and_what_the_command_makes_now(tmp_path
     assert shipped.stat().st_size < 150 * 1024
     out = io.StringIO()
     with redirect_stdout(out):
-        key_poses.main(["--sheet", str(tmp_path / "sheet.png")])
+        key_pose_sheet.main([str(tmp_path / "sheet.png")])
     assert out.getvalue().startswith(f"wrote {tmp_path / 'sheet.png'}")
     with Image.open(shipped) as a, Image.open(tmp_path / "sheet.png") as b:
         old, new = np.asarray(a.convert("RGB"), np.int16), np.asarray(b.convert("RGB"), np.int16)

@@ -18,7 +18,8 @@ from pose2clip.eval.methods.prompts import (
     third_person,
     vlm_rm_reward,
 )
-from pose2clip.eval.methods.sim import LOOKAT, SimRenders, project_points, view_azimuths
+from pose2clip.eval.methods.sim import SimRenders
+from pose2clip.humanoid.views import LOOKAT, project_points, view_azimuths
 from pose2clip.render.options import ClipOptions
 from pose2clip.render.rig import CAMERA_DISTANCE
 from pose2clip.render.views import RenderSpec
@@ -183,9 +184,10 @@ def geom_ids(sim, qpos):
 
 def segmentation(sim, poses):
     """(P, 5, H, W) bool: the pixels that show a humanoid geom (not the floor)."""
-    from grove_rl.body_map import canonical_to_qpos
+    from pose2clip.humanoid.body_map import rotations_to_qpos
+    from pose2clip.model.encodings import pose_rotations
 
-    ids = geom_ids(sim, canonical_to_qpos(poses).qpos)
+    ids = geom_ids(sim, rotations_to_qpos(pose_rotations(poses, "amp15", "cpu").numpy()).qpos)
     return (ids >= 0) & (sim.model.geom_bodyid[np.maximum(ids, 0)] > 0)
 
 

@@ -1,4 +1,5 @@
-"""grove_rl.body_map: humanoid15 <-> canonical SMPL poses, both directions, through MuJoCo.
+"""pose2clip.humanoid.body_map (through grove_rl's BodyState adapters): humanoid15 <-> canonical SMPL poses, both
+directions, through MuJoCo.
 
 Round trips: canonical pose -> qpos -> MuJoCo (the environment's own body-state sensors) ->
 BodyState -> amp15 encoding against the encoding of the canonical pose itself, on the shipped
@@ -16,28 +17,28 @@ import numpy as np
 import pytest
 import torch
 
-from grove_rl.body_map import (
-    HUMANOID15_BODIES,
-    HUMANOID15_PARENTS,
-    SMPL_TO_MUJOCO,
+from grove_rl.envs.humanoid15 import (
     body_state_rotations,
     body_state_to_poses,
     canonical_to_qpos,
     encode_body_state,
-    hinge_angles_to_poses,
-    hinges,
-    humanoid15_model,
+    shown_goal_state,
 )
 from grove_rl.factory import make_vector_env
 from pose2clip.formats.canonical import surface_min_height
 from pose2clip.formats.posefile import load_pose_file
-from pose2clip.model.encodings import (
-    AMP15_BODY_NAMES,
+from pose2clip.humanoid.body import (
     AMP15_PARENT_BODIES,
-    EncodingError,
-    encode_poses,
-    pose_rotations,
+    HEAD_SPHERE_CENTRE,
+    HEAD_SPHERE_RADIUS,
+    HUMANOID15_BODIES,
+    HUMANOID15_PARENTS,
+    JOINT_BODIES,
+    SMPL_TO_MUJOCO,
 )
+from pose2clip.humanoid.body_map import hinge_angles_to_poses, hinges, humanoid15_model, qpos_to_world, rotations_to_qpos
+from pose2clip.model.encodings import AMP15_BODY_NAMES, EncodingError, encode_poses, pose_rotations
+from pose2clip.sources.key_poses import key_pose
 from pose2clip.rotations import axis_angle_to_matrix, quat_to_matrix, remove_heading, rotation_angle
 from pose2clip.skeleton import NUM_BODY_JOINTS, SMPL_JOINT_NAMES, forward_kinematics, joint_index
 from pose2clip.testing.generator import random_poses
@@ -127,6 +128,29 @@ def test_one_definition_of_the_bodies_and_the_mjcf_agrees():
         assert model.body_parentid[i + 1] == parent + 1
     assert len(hinges()) == model.njnt - 1 == model.nq - 7  # one free root, every other joint a hinge
     assert np.allclose(model.body_quat[1:], [1, 0, 0, 0])  # body frames = world frame at rest
+    head = model.geom("head")
+    assert head.bodyid[0] == model.body("head").id and head.type[0] == mujoco.mjtGeom.mjGEOM_SPHERE
+    assert tuple(head.pos) == HEAD_SPHERE_CENTRE and head.size[0] == HEAD_SPHERE_RADIUS
+    assert set(JOINT_BODIES.values()) <= set(HUMANOID15_BODIES)
+
+
+def test_the_goal_state_is_what_the_environment_reports_without_building_one():
+    """qpos -> the bodies' world frames by kinematics alone equals the batched env's body sensors, bit for bit."""
+    pose = key_pose("arms_raised")
+    qpos = canonical_to_qpos(pose).qpos[:1]
+    env = make_vector_env("humanoid15", 1)
+    env.set_state(0, qpos[0])
+    reported = env.body_state()
+    goal = shown_goal_state(pose)
+    assert torch.equal(goal.quat, reported.quat) and torch.equal(goal.pos, reported.pos)
+    assert torch.equal(goal.qpos, reported.qpos)
+    assert torch.equal(encode_body_state(goal), encode_body_state(reported))
+    pos, quat = qpos_to_world(qpos)
+    assert pos.shape == (1, 15, 3) and quat.shape == (1, 15, 4) and pos.dtype == np.float64
+    with pytest.raises(ValueError, match=r"qpos: expected shape \(N, 33\)"):
+        qpos_to_world(qpos[:, :30])
+    with pytest.raises(ValueError, match=r"rotations: expected shape \(N, 15, 3, 3\)"):
+        rotations_to_qpos(np.zeros((1, 24, 3, 3)))
 
 
 def test_rest_postures_match():

@@ -10,8 +10,10 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 from grove_rl.envs import EMBODIMENTS
-from grove_rl.envs.embodiments import HUMANOID15_BODIES, HUMANOID_V5_BODIES
+from grove_rl.envs.embodiments import HUMANOID_V5_BODIES, pose2clip_embodiments
 from grove_rl.factory import make_env, make_vector_env
+from pose2clip.humanoid import body as humanoid15
+from pose2clip.humanoid.body import HUMANOID15_BODIES
 
 torch.set_num_threads(1)
 
@@ -53,6 +55,16 @@ def test_humanoid15_bodies_are_the_documented_fifteen_in_order():
     assert state.lin_vel.shape == (2, 15, 3) and state.ang_vel.shape == (2, 15, 3)
     assert state.pos.dtype == torch.float32
     assert state.qpos.shape == (2, env.model.nq) and state.qvel.shape == (2, env.model.nv)
+
+
+def test_each_embodiment_says_whether_pose2clip_reads_it():
+    assert pose2clip_embodiments() == ("humanoid15", "humanoid15_held")
+    for name, embodiment in EMBODIMENTS.items():
+        assert embodiment.reads_pose2clip == (embodiment.body_map is not None)
+        if embodiment.reads_pose2clip:  # the body map reads humanoid15's bodies from humanoid15's MJCF models
+            assert embodiment.body_map == "humanoid15" and embodiment.body_names == HUMANOID15_BODIES
+            assert embodiment.model_path in (humanoid15.MODEL_PATH, humanoid15.HELD_MODEL_PATH)
+    assert not EMBODIMENTS["humanoid_v5"].reads_pose2clip  # a humanoid, but other bodies
 
 
 def test_humanoid15_body_frames_align_with_world_at_rest():
@@ -198,7 +210,8 @@ def test_bad_inputs_give_clear_errors():
 def test_humanoid15_local_rotations_are_the_joint_rotations():
     from scipy.spatial.transform import Rotation
 
-    from grove_rl.body_map import HUMANOID15_PARENTS, mujoco_local_rotations
+    from grove_rl.envs.humanoid15 import mujoco_local_rotations
+    from pose2clip.humanoid.body import HUMANOID15_PARENTS
 
     env = make_vector_env("humanoid15", 2)
     for body, parent in zip(DOCUMENTED_HUMANOID15, HUMANOID15_PARENTS):

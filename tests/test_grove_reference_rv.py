@@ -11,15 +11,15 @@ import pytest
 import torch
 from reference_files import relocate, write_reference_files
 
-from grove_rl.body_map import (
+from grove_rl.envs.humanoid15 import (
     body_state_smpl_rotations,
     body_state_to_poses,
     canonical_to_qpos,
     encode_body_state,
-    hinges,
 )
 from grove_rl.factory import make_vector_env
 from grove_rl.rewards.semantic import Pose2ClipReward, load_goal_pose
+from pose2clip.humanoid.body_map import hinges
 from pose2clip.model.encodings import ENCODINGS, encode_poses, pose_rotations
 from pose2clip.model.network import Pose2CLIP
 from pose2clip.model.reference import import_reference

@@ -10,17 +10,18 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from grove_rl.body_map import body_state_to_poses, canonical_to_qpos, encode_body_state, hinges
-from grove_rl.envs.embodiments import HUMANOID15_BODIES
+from grove_rl.envs.humanoid15 import body_state_to_poses, canonical_to_qpos, encode_body_state
 from grove_rl.factory import make_vector_env
 from grove_rl.rewards.semantic import Pose2ClipReward, RenderClipReward, load_goal_pose
-from pose2clip.eval.key_poses import key_pose
 from pose2clip.eval.methods.prompts import vlm_rm_reward
 from pose2clip.formats.posefile import save_pose_file
+from pose2clip.humanoid.body import HUMANOID15_BODIES
+from pose2clip.humanoid.body_map import hinges
 from pose2clip.model.config import Pose2CLIPConfig
 from pose2clip.model.encodings import EncodingError, encode_poses_torch
 from pose2clip.model.network import Pose2CLIP
 from pose2clip.render.clip_encoder import ClipImageEncoder
+from pose2clip.sources.key_poses import key_pose
 
 torch.set_num_threads(1)
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from grove_rl.body_map import canonical_to_qpos, hinges
+from grove_rl.envs.humanoid15 import canonical_to_qpos
 from grove_rl.factory import make_vector_env
 from grove_rl.ppo.config import PPOConfig
 from grove_rl.ppo.train import train
@@ -22,6 +22,7 @@ from grove_rl.rewards.options import GroveOptions
 from grove_rl.rewards.semantic import Pose2ClipReward, load_goal_pose
 from grove_rl.rollouts.poses import RolloutPoseRecorder
 from pose2clip.formats.posefile import load_pose_file
+from pose2clip.humanoid.body_map import hinges
 from pose2clip.model.config import Pose2CLIPConfig
 from pose2clip.model.encodings import encode_poses_torch
 from pose2clip.model.network import Pose2CLIP
@@ -290,7 +291,7 @@ def test_grove_train_runs_a_reward_file_without_an_llm_and_refuses_bad_flag_sets
 
 def test_humanoid_motions_hold_the_bodies_they_draw_still_at_rest():
     """The demo's humanoid motions: ``still`` is the share of bodies held at the rest pose for a whole motion."""
-    from grove_rl.body_map import hinge_angles_to_poses
+    from pose2clip.humanoid.body_map import hinge_angles_to_poses
     from grove_rl.demos.goal_pose import humanoid_motions
 
     rest = hinge_angles_to_poses(np.zeros((1, len(hinges()))))

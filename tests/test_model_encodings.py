@@ -12,10 +12,10 @@ from scipy.spatial.transform import Rotation
 
 import pose2clip.rotations
 from pose2clip.formats.canonical import root_height
+from pose2clip.humanoid.body import AMP15_PARENT_BODIES
 from pose2clip.model import encodings
 from pose2clip.model.encodings import (
     AMP15_BODY_NAMES,
-    AMP15_PARENT_BODIES,
     AMP15_SMPL_JOINTS,
     ENCODINGS,
     EncodingError,

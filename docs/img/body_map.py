@@ -2,7 +2,7 @@
 
 The picture: one frame of the shipped CMU take as Pose2CLIP's training renders show it (the
 mannequin, front view of the five-view rig) beside grove_rl's humanoid15 posed by
-``grove_rl.body_map.canonical_to_qpos`` (MuJoCo's renderer, the same camera distance, height
+``grove_rl.envs.humanoid15.canonical_to_qpos`` (the body map ``pose2clip.humanoid.body_map``; MuJoCo's renderer, the same camera distance, height
 and field of view, looking at the humanoid's front). The printout: per body, the angle between
 the SMPL rotation and what the simulated humanoid shows (canonical pose -> qpos -> MuJoCo ->
 BodyState), on the CMU take and on random poses within the generator's joint limits.
@@ -29,10 +29,12 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw  # noqa: E402
 
-from grove_rl.body_map import HUMANOID15_BODIES, body_state_rotations, canonical_to_qpos, humanoid15_model  # noqa: E402
+from grove_rl.envs.humanoid15 import body_state_rotations, canonical_to_qpos  # noqa: E402
 from grove_rl.factory import make_vector_env  # noqa: E402
 from pose2clip.formats.canonical import PoseSequence  # noqa: E402
 from pose2clip.formats.posefile import load_pose_file  # noqa: E402
+from pose2clip.humanoid.body import HUMANOID15_BODIES  # noqa: E402
+from pose2clip.humanoid.body_map import humanoid15_model  # noqa: E402
 from pose2clip.model.encodings import pose_rotations  # noqa: E402
 from pose2clip.render import rig  # noqa: E402
 from pose2clip.render.views import RenderSpec, ViewRenderer  # noqa: E402
