@@ -120,8 +120,8 @@ def test_ratings_for_an_unknown_pose_are_refused_before_any_model_is_built(evals
 
 
 def test_the_simulator_joints_are_the_realism_probes_joints_in_its_order():
-    from pose2clip.humanoid.body import JOINT_BODIES
     from pose2clip.eval.realism import PROBE_JOINTS
+    from pose2clip.humanoid.body import JOINT_BODIES
 
     assert tuple(JOINT_BODIES) == PROBE_JOINTS
 

@@ -36,11 +36,17 @@ from pose2clip.humanoid.body import (
     JOINT_BODIES,
     SMPL_TO_MUJOCO,
 )
-from pose2clip.humanoid.body_map import hinge_angles_to_poses, hinges, humanoid15_model, qpos_to_world, rotations_to_qpos
+from pose2clip.humanoid.body_map import (
+    hinge_angles_to_poses,
+    hinges,
+    humanoid15_model,
+    qpos_to_world,
+    rotations_to_qpos,
+)
 from pose2clip.model.encodings import AMP15_BODY_NAMES, EncodingError, encode_poses, pose_rotations
-from pose2clip.sources.key_poses import key_pose
 from pose2clip.rotations import axis_angle_to_matrix, quat_to_matrix, remove_heading, rotation_angle
 from pose2clip.skeleton import NUM_BODY_JOINTS, SMPL_JOINT_NAMES, forward_kinematics, joint_index
+from pose2clip.sources.key_poses import key_pose
 from pose2clip.testing.generator import random_poses
 
 torch.set_num_threads(1)

@@ -291,8 +291,8 @@ def test_grove_train_runs_a_reward_file_without_an_llm_and_refuses_bad_flag_sets
 
 def test_humanoid_motions_hold_the_bodies_they_draw_still_at_rest():
     """The demo's humanoid motions: ``still`` is the share of bodies held at the rest pose for a whole motion."""
-    from pose2clip.humanoid.body_map import hinge_angles_to_poses
     from grove_rl.demos.goal_pose import humanoid_motions
+    from pose2clip.humanoid.body_map import hinge_angles_to_poses
 
     rest = hinge_angles_to_poses(np.zeros((1, len(hinges()))))
     held = humanoid_motions(3, frames=4, still=1.0)

@@ -14,11 +14,11 @@ import torch
 
 from grove_rl.envs.body_state import BodyState
 from pose2clip.formats.canonical import PoseSequence
+from pose2clip.humanoid import body_map
 from pose2clip.humanoid.body import HUMANOID15_BODIES
 from pose2clip.humanoid.body_map import (
     HumanoidPose,
     humanoid15_model,
-    mujoco_local_rotations as _mujoco_local_rotations,
     qpos_to_world,
     rotations_to_qpos,
     smpl_root_height,
@@ -41,7 +41,7 @@ def canonical_to_qpos(poses: PoseSequence | PoseMapping, on_ground: bool = True)
 def mujoco_local_rotations(state: BodyState) -> torch.Tensor:
     """Each body's rotation (N, 15, 3, 3) float64 relative to its parent body, in MuJoCo's frames
     (:func:`pose2clip.humanoid.body_map.mujoco_local_rotations`)."""
-    return _mujoco_local_rotations(state.quat, state.body_names)
+    return body_map.mujoco_local_rotations(state.quat, state.body_names)
 
 
 def body_state_rotations(state: BodyState) -> torch.Tensor:

@@ -39,6 +39,7 @@ from pose2clip.model.encodings import get_encoding
 from pose2clip.model.network import Pose2CLIP
 from pose2clip.model.text import ClipTextTower
 
+
 def load_goal_pose(spec: str) -> PoseSequence:
     """The goal pose ``spec``: a key pose name (``pose2clip.sources.key_poses``) or a canonical pose file.
 

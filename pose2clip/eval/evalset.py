@@ -33,11 +33,11 @@ import numpy as np
 
 from pose2clip.checkout import find_in_checkout
 from pose2clip.eval.csvtext import has_visible_character, read_csv_text
-from pose2clip.sources.key_poses import key_poses
 from pose2clip.formats.atomic import write_text_atomic
 from pose2clip.formats.canonical import POSE_FIELDS, PoseSequence, root_height
 from pose2clip.formats.errors import PoseDataError
 from pose2clip.formats.posefile import load_pose_file, save_pose_file
+from pose2clip.sources.key_poses import key_poses
 
 TEXT_HEADER = ("text_id", "text", "group")
 MAX_ID_LENGTH = 64
