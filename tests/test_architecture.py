@@ -102,22 +102,22 @@ def test_no_import_cycle_between_packages():
 
 def test_the_walk_sees_imports_inside_functions():
     """An import inside a function body counts: ``SimRenders.__init__`` imports the humanoid's body map there."""
-    graph = package_graph()
-    assert graph["pose2clip.eval"]["pose2clip.humanoid"] in {"pose2clip.eval.methods.sim", "pose2clip.eval.realism"}
     sim = ROOT / "pose2clip" / "eval" / "methods" / "sim.py"
     assert "pose2clip.humanoid.body_map" in _imports(sim, "pose2clip.eval.methods.sim")
     top_level = {n.module for n in ast.parse(sim.read_text(encoding="utf-8")).body if isinstance(n, ast.ImportFrom)}
     assert "pose2clip.humanoid.body_map" not in top_level  # only a function-level import brings it
+    # and the package graph carries such edges: grove_rl's rewards read the key poses only in load_goal_pose
+    assert package_graph()["grove_rl.rewards"]["pose2clip.sources"] == "grove_rl.rewards.semantic"
 
 
 def test_pose2clip_never_imports_grove_rl():
     """grove_rl builds on pose2clip (imports it downward); no pose2clip module, at the top or in a function, imports
     grove_rl."""
     graph = package_graph()
-    assert "pose2clip.humanoid" in graph.get("grove_rl.envs", {})  # the walk sees grove_rl -> pose2clip edges
     upward = [f"{source} -> {target} (in {module})" for source, targets in graph.items() if source.startswith("pose2clip")
               for target, module in targets.items() if target.startswith("grove_rl")]
     assert not upward, "pose2clip imports grove_rl: " + "; ".join(upward)
+    assert "pose2clip.model" in graph["grove_rl.rewards"]  # the walk sees the edges between the two
 
 
 def test_the_humanoid_imports_neither_the_model_nor_its_users():
