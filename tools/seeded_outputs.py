@@ -79,7 +79,7 @@ def body_map(work: Path) -> Arrays:
     """Canonical poses to humanoid15 qpos, and the humanoid's state back to poses and encodings."""
     import torch
 
-    from grove_rl.body_map import body_state_to_poses, canonical_to_qpos, encode_body_state
+    from grove_rl.envs.humanoid15 import body_state_to_poses, canonical_to_qpos, encode_body_state
     from grove_rl.factory import make_vector_env
     from pose2clip.model.encodings import ENCODINGS
     from pose2clip.testing.generator import random_poses
