@@ -12,16 +12,17 @@ import numpy as np
 import pytest
 import torch
 
-from grove_rl.body_map import canonical_to_qpos, hinges
+from grove_rl.envs.humanoid15 import canonical_to_qpos
 from grove_rl.factory import make_vector_env
 from grove_rl.ppo.config import PPOConfig
-from grove_rl.ppo.train import train
+from grove_rl.runs.train import train_from_config
 from grove_rl.rewards.expert import arms_raised, crown_height
 from grove_rl.rewards.grove import TERM_NAMES, GroveReward, LLMReward
 from grove_rl.rewards.options import GroveOptions
 from grove_rl.rewards.semantic import Pose2ClipReward, load_goal_pose
 from grove_rl.rollouts.poses import RolloutPoseRecorder
 from pose2clip.formats.posefile import load_pose_file
+from pose2clip.humanoid.body_map import hinges
 from pose2clip.model.config import Pose2CLIPConfig
 from pose2clip.model.encodings import encode_poses_torch
 from pose2clip.model.network import Pose2CLIP
@@ -142,7 +143,7 @@ def test_training_logs_every_term_and_saves_rollout_poses(tmp_path):
     recorder = RolloutPoseRecorder(tmp_path / "rollout_poses", every=4, flush_updates=2, prefix="t", fps=50.0)
     config = PPOConfig(env="humanoid15_held", reward="grove", total_steps=3 * 8 * 16, num_envs=8, num_steps=16,
                        progress_bar=False, max_episode_steps=20)
-    result = train(config, tmp_path, reward_fn=reward, callbacks=[recorder])
+    result = train_from_config(config, tmp_path, reward_fn=reward, callbacks=[recorder])
     rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
     assert len(rows) == 3 and set(TERM_NAMES) <= set(rows[0])
     for row, history in zip(rows, result.history):
@@ -290,8 +291,8 @@ def test_grove_train_runs_a_reward_file_without_an_llm_and_refuses_bad_flag_sets
 
 def test_humanoid_motions_hold_the_bodies_they_draw_still_at_rest():
     """The demo's humanoid motions: ``still`` is the share of bodies held at the rest pose for a whole motion."""
-    from grove_rl.body_map import hinge_angles_to_poses
     from grove_rl.demos.goal_pose import humanoid_motions
+    from pose2clip.humanoid.body_map import hinge_angles_to_poses
 
     rest = hinge_angles_to_poses(np.zeros((1, len(hinges()))))
     held = humanoid_motions(3, frames=4, still=1.0)
@@ -334,7 +335,7 @@ def test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms(tmp_path):
 def test_ppo_makes_anymal_walk_sideways(tmp_path):
     """A learning test for ANYmal (about 50 s on 2 cores): its base's sideways speed goes from ~0 to ~1 m/s."""
     config = PPOConfig(env="anymal_c", task="walk_sideways", total_steps=200_000, seed=0, progress_bar=False)
-    result = train(config, tmp_path)
+    result = train_from_config(config, tmp_path)
     speeds = [row["expert_reward_per_step"] for row in result.history]
     assert np.mean(speeds[:3]) < 0.2  # m/s: the untrained policy barely moves sideways
     assert np.mean(speeds[-3:]) > 0.8  # measured: 1.17 m/s
