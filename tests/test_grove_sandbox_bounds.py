@@ -22,7 +22,8 @@ from grove_rl.llm.sandbox.namespace import MAX_ABS_REWARD
 from grove_rl.rewards.grove import MAX_HISTORY, GroveReward, LLMReward, event_line
 
 SIGNATURE = f"def compute_reward({', '.join(PARAMETERS)}):"
-LIMITS = DryRunLimits(seconds=2.0, memory_bytes=512 << 20, call_seconds=0.3)
+#: No refusal here is for time: 20 s of wall clock keeps a loaded CI machine from turning one into a timeout.
+LIMITS = DryRunLimits(seconds=20.0, memory_bytes=512 << 20, call_seconds=0.3)
 
 
 def body(lines: str) -> str:
