@@ -9,6 +9,7 @@ import csv
 import numpy as np
 import pytest
 import torch
+from humanoid_states import random_hinge_qpos, show
 from reference_files import relocate, write_reference_files
 
 from grove_rl.envs.humanoid15 import (
@@ -19,7 +20,6 @@ from grove_rl.envs.humanoid15 import (
 )
 from grove_rl.factory import make_vector_env
 from grove_rl.rewards.semantic import Pose2ClipReward, load_goal_pose
-from pose2clip.humanoid.body_map import hinges
 from pose2clip.model.encodings import ENCODINGS, encode_poses, pose_rotations
 from pose2clip.model.network import Pose2CLIP
 from pose2clip.model.reference import import_reference
@@ -41,16 +41,9 @@ def shown_states(n: int, seed: int):
     """humanoid15 at random hinge angles, its feet on the floor, and the canonical poses of those states."""
     env = make_vector_env("humanoid15", n)
     env.reset(seed=0)
-    rng = np.random.default_rng(seed)
-    qpos = np.tile(env.model.qpos0, (n, 1))
-    for hinge in hinges():
-        qpos[:, hinge.qpos] = rng.uniform(hinge.low, hinge.high, n)
-    for row in range(n):
-        env.set_state(row, qpos[row])
+    show(env, random_hinge_qpos(env.model.qpos0, n, seed))
     poses = body_state_to_poses(env.body_state())
-    grounded = canonical_to_qpos(poses).qpos  # the same poses, lifted so that the lowest geom touches the floor
-    for row in range(n):
-        env.set_state(row, grounded[row])
+    show(env, canonical_to_qpos(poses).qpos)  # the same poses, lifted so that the lowest geom touches the floor
     state = env.body_state()
     env.close()
     return state, poses

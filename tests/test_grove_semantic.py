@@ -9,6 +9,7 @@ import open_clip
 import pytest
 import torch
 import torch.nn.functional as F
+from humanoid_states import random_hinge_qpos, show
 
 from grove_rl.envs.humanoid15 import body_state_to_poses, canonical_to_qpos, encode_body_state
 from grove_rl.factory import make_vector_env
@@ -16,7 +17,6 @@ from grove_rl.rewards.semantic import Pose2ClipReward, RenderClipReward, load_go
 from pose2clip.eval.methods.prompts import vlm_rm_reward
 from pose2clip.formats.posefile import save_pose_file
 from pose2clip.humanoid.body import HUMANOID15_BODIES
-from pose2clip.humanoid.body_map import hinges
 from pose2clip.model.config import Pose2CLIPConfig
 from pose2clip.model.encodings import EncodingError, encode_poses_torch
 from pose2clip.model.network import Pose2CLIP
@@ -48,12 +48,7 @@ def small_model(encoding: str = "amp15_euler", clip_model: str = "ViT-B-32", see
 
 def exactly_shown_poses(env, n: int, seed: int):
     """Canonical poses the humanoid shows exactly: random hinge angles within their ranges, read back."""
-    rng = np.random.default_rng(seed)
-    qpos = np.tile(env.model.qpos0, (n, 1))
-    for hinge in hinges():
-        qpos[:, hinge.qpos] = rng.uniform(hinge.low, hinge.high, n)
-    for row in range(n):
-        env.set_state(row, qpos[row])
+    show(env, random_hinge_qpos(env.model.qpos0, n, seed))
     return body_state_to_poses(env.body_state())
 
 
