@@ -2,8 +2,8 @@
 
 The picture: one frame of the shipped CMU take as Pose2CLIP's training renders show it (the
 mannequin, front view of the five-view rig) beside grove_rl's humanoid15 posed by
-``grove_rl.envs.humanoid15.canonical_to_qpos`` (the body map ``pose2clip.humanoid.body_map``; MuJoCo's renderer, the same camera distance, height
-and field of view, looking at the humanoid's front). The printout: per body, the angle between
+``grove_rl.envs.humanoid15.canonical_to_qpos`` (the body map ``pose2clip.humanoid.body_map``; MuJoCo's
+renderer, the same camera distance, height and field of view, looking at the humanoid's front). The printout: per body, the angle between
 the SMPL rotation and what the simulated humanoid shows (canonical pose -> qpos -> MuJoCo ->
 BodyState), on the CMU take and on random poses within the generator's joint limits.
 
@@ -101,7 +101,7 @@ def main() -> None:
     canvas.paste(Image.fromarray(humanoid), (size, 0))
     draw = ImageDraw.Draw(canvas)
     draw.text((4, size + 2), f"SMPL pose (CMU frame {args.frame})", fill="black")
-    draw.text((size + 4, size + 2), "humanoid15 via grove_rl.body_map", fill="black")
+    draw.text((size + 4, size + 2), "humanoid15 (pose2clip.humanoid body map)", fill="black")
     canvas.save(args.out, optimize=True)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.0f} KB)")
 
