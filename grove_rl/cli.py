@@ -80,21 +80,16 @@ def run_train(args: TrainArgs) -> int:
     """Train with PPO and print the run's headline figures."""
     import torch
 
-    from grove_rl.factory import make_train_env
-    from grove_rl.ppo import train
     from grove_rl.ppo.run_log import check_run_dir
     from grove_rl.runs.reward_setup import build_reward
+    from grove_rl.runs.train import train_from_config
 
     torch.set_num_threads(args.threads)
     check_run_dir(args.out, args.overwrite)  # before any LLM request
     setup = build_reward(args.reward_args, args.config, args.out)
     for note in setup.notes:
         print(f"grove train: {note}")
-    env = make_train_env(args.config, setup.reward)
-    try:
-        result = train(env, args.config, args.out, overwrite=args.overwrite, callbacks=setup.callbacks)
-    finally:
-        env.close()
+    result = train_from_config(args.config, args.out, setup.reward, overwrite=args.overwrite, callbacks=setup.callbacks)
     print(f"{args.out}: {result.global_step} steps, reward distance {result.reward_distance:.3f}, "
           f"final expert return {result.final_expert_return:.2f}")
     return 0

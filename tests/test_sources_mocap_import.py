@@ -134,14 +134,18 @@ def test_a_map_with_left_and_right_swapped_is_refused_or_kept_and_counted(tmp_pa
     assert gate["left_right"] == {"hips": "swapped", "shoulders": "swapped"}
 
 
-def test_the_gate_refuses_a_pelvis_rolled_as_in_the_bandai_failure(tmp_path):
-    # The old failure: arm and leg bones right in the world, the pelvis rolled about 90 degrees.
+def retargeted_walk(tmp_path):
+    """The Mixamo-named test walk: its source motion, the SMPL joints' source indices and its SMPL retarget."""
     path = tmp_path / "walk.bvh"
     path.write_text(rigs.rig_text(ROOT, LOCAL))
     motion = bvh_forward_kinematics(read_bvh(path), 0.01)
     jmap = load_joint_map("mixamo")
-    index = resolve_joints(motion, jmap)
-    root_orient, body_pose, transl = retarget(motion, jmap)
+    return (motion, resolve_joints(motion, jmap), *retarget(motion, jmap))
+
+
+def test_the_gate_refuses_a_pelvis_rolled_as_in_the_bandai_failure(tmp_path):
+    # The old failure: arm and leg bones right in the world, the pelvis rolled about 90 degrees.
+    motion, index, root_orient, body_pose, transl = retargeted_walk(tmp_path)
     assert plausibility.check(motion.positions, index, root_orient, body_pose, transl)["problems"] == []
     roll = Rotation.from_euler("z", 90, degrees=True)
     rolled = (roll * Rotation.from_rotvec(root_orient)).as_rotvec()
@@ -157,12 +161,7 @@ def test_the_gate_refuses_a_limb_turned_about_its_own_bone(tmp_path, joint, degr
     # A forearm rolled or a thigh turned in keeps every bone's direction: only the hinge shows it.
     from pose2clip.skeleton import rest_joints, rest_offsets
 
-    path = tmp_path / "walk.bvh"
-    path.write_text(rigs.rig_text(ROOT, LOCAL))
-    motion = bvh_forward_kinematics(read_bvh(path), 0.01)
-    jmap = load_joint_map("mixamo")
-    index = resolve_joints(motion, jmap)
-    root_orient, body_pose, transl = retarget(motion, jmap)
+    motion, index, root_orient, body_pose, transl = retargeted_walk(tmp_path)
     right = plausibility.check(motion.positions, index, root_orient, body_pose, transl)
     assert right["problems"] == [] and max(right["hinge_twist_deg"].values()) < 35, right["hinge_twist_deg"]
     child = {"left_elbow": "left_wrist", "right_hip": "right_knee"}[joint]
@@ -181,12 +180,7 @@ def test_the_gate_refuses_a_limb_turned_about_its_own_bone(tmp_path, joint, degr
 
 
 def test_the_gate_refuses_a_head_turned_backwards(tmp_path):
-    path = tmp_path / "walk.bvh"
-    path.write_text(rigs.rig_text(ROOT, LOCAL))
-    motion = bvh_forward_kinematics(read_bvh(path), 0.01)
-    jmap = load_joint_map("mixamo")
-    index = resolve_joints(motion, jmap)
-    root_orient, body_pose, transl = retarget(motion, jmap)
+    motion, index, root_orient, body_pose, transl = retargeted_walk(tmp_path)
     assert plausibility.check(motion.positions, index, root_orient, body_pose, transl)["head_turn_deg"] < 40
     body = body_pose.copy()
     head = rigs_index("head")
