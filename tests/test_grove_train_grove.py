@@ -310,23 +310,26 @@ def test_humanoid_motions_hold_the_bodies_they_draw_still_at_rest():
 
 @pytest.mark.heavy
 def test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms(tmp_path):
-    """The learning demo, shortened (about 6 CPU minutes): shards, a 10-epoch fit, 300k PPO steps, rollouts.
+    """The learning demo, shortened (about 3.5 CPU minutes): half the shards' motions, 512-D teacher features, a
+    12-epoch fit on one thread, 300k PPO steps, rollouts.
 
-    Measured (docs/grove_rl.md, "Learning demo"): R_V per step 0.31 -> 0.92, hinge error 0.77x,
-    body-rotation error 0.57x, segment error 0.35x over the last steps, wrists above the head on
-    44% of the last steps (94% of the last update's sampled steps). The full demo (800k steps, 20
-    epochs) halves the hinge error (0.20x with seed 0); this checks that the short run is on its way.
+    Measured over seeds 0-3 (docs/grove_rl.md, "Learning demo"): R_V per step 0.16-0.29 -> 0.91-0.92, hinge error
+    0.37-0.52x, body-rotation error 0.29-0.37x, segment error 0.12-0.22x over the last steps, wrists above the
+    head on all of the last steps. 200k PPO steps left seed 1 at 0.99x hinge error, hence 300k. The full demo
+    (800k steps, 20 epochs, twice the motions and features) takes the hinge error to 0.20x with seed 0.
     """
     from grove_rl.demos.goal_pose import GoalPoseDemo, run_goal_pose_demo
 
-    summary = run_goal_pose_demo(tmp_path, GoalPoseDemo(fit_epochs=10, total_steps=300_000))
+    short = GoalPoseDemo(sequences=500, humanoid_sequences=500, feature_dim=512, fit_epochs=12, fit_threads=1,
+                         total_steps=300_000)
+    summary = run_goal_pose_demo(tmp_path, short)
     before, after = summary["untrained"], summary["trained"]
     assert before["wrists_above_head"] == 0.0  # the untrained policy holds about the rest pose
     # the joints get closer to the goal's, the limbs point closer to it, and the wrists go above the head
-    assert after["hinge_error_deg"] < 0.9 * before["hinge_error_deg"]
-    assert after["body_error_deg"] < 0.75 * before["body_error_deg"]
-    assert after["tail_segment_error_deg"] < 0.6 * before["tail_segment_error_deg"]
-    assert after["tail_wrists_above_head"] >= 0.25
+    assert after["hinge_error_deg"] < 0.8 * before["hinge_error_deg"]
+    assert after["body_error_deg"] < 0.6 * before["body_error_deg"]
+    assert after["tail_segment_error_deg"] < 0.45 * before["tail_segment_error_deg"]
+    assert after["tail_wrists_above_head"] >= 0.5
     assert summary["ppo"]["last_expert_per_step"] > 0.5  # the training episodes' steps, stochastic actions
     assert summary["ppo"]["last_r_v"] > summary["ppo"]["first_r_v"] + 0.4
 
