@@ -60,6 +60,7 @@ def argv(evalset, out, *extra):
             "--resamples", "200", "--no-progress", "--threads", "1", *extra]
 
 
+@pytest.mark.heavy
 def test_eval_runs_every_method_and_writes_the_report(evalset, tmp_path, capsys):
     out = tmp_path / "report"
     assert main(argv(evalset, out, "--pose2clip", str(evalset["ckpt"]))) == 0

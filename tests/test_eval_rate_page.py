@@ -174,6 +174,7 @@ def _rate_item(driver, step):
     return values
 
 
+@pytest.mark.heavy
 @pytest.mark.skipif(CHROMIUM is None or CHROMEDRIVER is None,
                     reason="needs Debian's chromium and chromium-driver (apt-get install chromium chromium-driver)")
 def test_page_in_headless_chromium(page, eval_set, tmp_path):

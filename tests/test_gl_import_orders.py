@@ -56,6 +56,8 @@ ORDERS = {
     "pose2clip.render, pyrender render, step": (["import pose2clip.render", PYRENDER_RENDER, STEP], "loaded"),
 }
 WARNING = "triton is disabled for this process"
+#: The inner loop (``make test-fast``) runs one order of each outcome under OSMesa; ``make test`` runs them all.
+FAST_ORDERS = ("mujoco render, grove_rl, step", "grove_rl, mujoco render, step")
 
 
 def _run(platform: str, code: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -73,8 +75,9 @@ def platforms_checked() -> dict[str, bool]:
     return {"osmesa": True, "egl": _egl_works()}
 
 
-@pytest.mark.parametrize("platform", ["osmesa", "egl"])
-@pytest.mark.parametrize("order", list(ORDERS))
+@pytest.mark.parametrize("platform", ["osmesa", pytest.param("egl", marks=pytest.mark.heavy)])
+@pytest.mark.parametrize("order", [order if order in FAST_ORDERS else pytest.param(order, marks=pytest.mark.heavy)
+                                   for order in ORDERS])
 def test_project_import_before_the_first_optimiser_step_never_crashes(order, platform, platforms_checked):
     if not platforms_checked[platform]:
         pytest.skip(f"{platform} cannot make a GL context on this machine")

@@ -21,6 +21,7 @@ def _grove(*commands: list[str]) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300)
 
 
+@pytest.mark.heavy
 def test_train_then_play_writes_logs_checkpoint_and_video(tmp_path):
     run, video = tmp_path / "run", tmp_path / "out.gif"
     done = _grove(

@@ -156,6 +156,7 @@ def test_config_rejects_bad_sizes():
         PPOConfig(num_envs=3, num_steps=5, num_minibatches=4)
 
 
+@pytest.mark.heavy
 def test_ppo_learns_to_keep_the_cartpole_upright(tmp_path):
     """A learning test: the expert return of 300 steps upright is reached on a small budget."""
     config = PPOConfig(env="cartpole", total_steps=40_960, num_envs=16, num_steps=64, seed=1, progress_bar=False)

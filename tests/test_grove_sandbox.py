@@ -436,6 +436,7 @@ def test_a_bare_tensor_has_no_components(sample, constants):
     assert parts == {} and total.shape == (4,)
 
 
+@pytest.mark.heavy
 def test_a_worker_that_dies_is_replaced_and_the_request_resent(sample, constants):
     import threading
 
