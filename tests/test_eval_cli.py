@@ -145,6 +145,7 @@ def test_realism_figures_reach_the_report(evalset, tmp_path):
     assert len(realism["hq_render"]["views"]) == 5
 
 
+@pytest.mark.heavy
 def test_eval_runs_on_a_checkpoint_imported_from_an_authors_file(evalset, tmp_path, capsys):
     """`pose2clip import-reference` on a file written the GROVE authors' way, then `pose2clip eval --pose2clip`."""
     from reference_files import relocate, write_reference_files

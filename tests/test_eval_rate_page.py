@@ -283,6 +283,7 @@ def _viewport(driver, width, height):
                            {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": width < 700})
 
 
+@pytest.mark.heavy
 @NEEDS_CHROMIUM
 @pytest.mark.parametrize("width,height", [(360, 740), (768, 1024), (1366, 768)])
 def test_page_fits_and_its_sliders_work_at_each_size(page, tmp_path, width, height):
@@ -325,6 +326,7 @@ def test_page_fits_and_its_sliders_work_at_each_size(page, tmp_path, width, heig
         driver.quit()
 
 
+@pytest.mark.heavy
 @NEEDS_CHROMIUM
 def test_keyboard_pause_points_and_a_mistyped_name(page, tmp_path):
     from selenium.webdriver.common.by import By

@@ -26,6 +26,7 @@ def images(n, seed=0, size=224):
     return np.random.default_rng(seed).integers(0, 256, (n, size, size, 3), dtype=np.uint8)
 
 
+@pytest.mark.heavy
 def test_vit_b_32_random_weights_warns_and_encodes(capfd):
     encoder = ClipImageEncoder("ViT-B-32", pretrained="random", batch_size=4)
     assert "RANDOM weights" in capfd.readouterr().err
