@@ -336,14 +336,17 @@ def test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms(tmp_path):
 
 @pytest.mark.heavy
 def test_ppo_makes_anymal_walk_sideways(tmp_path):
-    """A learning test for ANYmal (about 50 s on 2 cores): its base's sideways speed goes from ~0 to ~1 m/s."""
+    """A learning test for ANYmal (35-50 s on 2 cores): its base's sideways speed goes from ~0 to ~1 m/s.
+
+    Measured 22 Dec 2026 (mujoco 4.2.0): speeds 0.03 -> 1.07 m/s over the last three updates, final expert
+    return 160.6, reward distance 0.658."""
     config = PPOConfig(env="anymal_c", task="walk_sideways", total_steps=200_000, seed=0, progress_bar=False)
     result = train_from_config(config, tmp_path)
     speeds = [row["expert_reward_per_step"] for row in result.history]
     assert np.mean(speeds[:3]) < 0.2  # m/s: the untrained policy barely moves sideways
-    assert np.mean(speeds[-3:]) > 0.8  # measured: 1.17 m/s
-    assert result.final_expert_return > 150  # of 300 for a whole episode at 1 m/s; measured 248
-    assert result.reward_distance < 0.7  # measured 0.55
+    assert np.mean(speeds[-3:]) > 0.8
+    assert result.final_expert_return > 150  # of 300 for a whole episode at 1 m/s
+    assert result.reward_distance < 0.7
 
 
 def test_the_grove_command_picks_headless_gl_before_mujoco_loads():
