@@ -11,8 +11,9 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 prepare_gl(default_backend="osmesa")
 
 
-#: The suite's longest test (the learning demo: about 190 s, a quarter of the suite's CPU time). Under ``-n 2 --dist worksteal``
-#: the first process starts with it while the second works through the rest and steals the first's queue.
+#: The suite's longest test (the learning demo: about 190 s, a quarter of the suite's CPU time). Under
+#: ``-n 2 --dist worksteal`` the first process starts with it while the second works through the rest and steals
+#: the first's queue.
 LONGEST_TEST = "test_pose2clip_r_v_teaches_the_held_humanoid_to_raise_both_arms"
 
 

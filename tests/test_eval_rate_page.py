@@ -22,6 +22,9 @@ from pose2clip.render.views import RenderSpec
 from pose2clip.testing.generator import random_poses
 
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+NEEDS_CHROMIUM = pytest.mark.skipif(CHROMIUM is None or CHROMEDRIVER is None,
+                                    reason="needs Debian's chromium and chromium-driver "
+                                           "(apt-get install chromium chromium-driver)")
 POSES, TEXTS = 6, 3
 SCHEDULE = ("return schedule(arguments[0]).map("
             "it => [DATA.poses[it.pose].id, it.repeat, it.texts.map(t => DATA.texts[t].id)])")
@@ -175,8 +178,7 @@ def _rate_item(driver, step):
 
 
 @pytest.mark.heavy
-@pytest.mark.skipif(CHROMIUM is None or CHROMEDRIVER is None,
-                    reason="needs Debian's chromium and chromium-driver (apt-get install chromium chromium-driver)")
+@NEEDS_CHROMIUM
 def test_page_in_headless_chromium(page, eval_set, tmp_path):
     from selenium.webdriver.common.by import By
 
@@ -262,8 +264,6 @@ def test_page_in_headless_chromium(page, eval_set, tmp_path):
 
 # --- the page at phone, tablet and laptop sizes; clicks, keys, pauses, names -----------------------
 
-NEEDS_CHROMIUM = pytest.mark.skipif(CHROMIUM is None or CHROMEDRIVER is None,
-                                    reason="needs Debian's chromium and chromium-driver")
 GEOMETRY = """
 const vw = window.innerWidth, out = {vw: vw, scroll: document.documentElement.scrollWidth, rows: []};
 const box = (el) => { const r = el.getBoundingClientRect(); return [r.left, r.right, r.top, r.bottom]; };

@@ -256,8 +256,12 @@ def test_rendered_shards_match_their_pose_store(setup, capsys):
     assert f"recorded in the index: {setup['store']}" in captured.err and "rows match the pose store" in captured.out
 
 
-@pytest.mark.parametrize(("workers", "autocast"), [(1, "none"), *(pytest.param(w, a, marks=pytest.mark.heavy)
-                                                               for w, a in [(2, "none"), (1, "bf16"), (2, "bf16")])])
+@pytest.mark.parametrize(("workers", "autocast"), [
+    (1, "none"),
+    pytest.param(2, "none", marks=pytest.mark.heavy),
+    pytest.param(1, "bf16", marks=pytest.mark.heavy),
+    pytest.param(2, "bf16", marks=pytest.mark.heavy),
+])
 def test_any_worker_count_and_precision_verifies_and_resumes(setup, tmp_path, workers, autocast):
     out = tmp_path / "shards"
     opts = options(setup["config"], workers=workers, limit=12, shard_size=4, chunk_size=3,
